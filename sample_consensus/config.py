@@ -1,0 +1,160 @@
+"""Experiment configuration: one ROS 2 parameter file feeds the CLI, the simulator and the nodes.
+
+The file has the layout ``--params-file`` expects::
+
+    /**:
+      ros__parameters:
+        agents: 6
+        ...
+
+Every key is checked here, once, whether it comes from the file, the command line or a node's
+parameters; a bad value raises InputError naming the key, the value and the rule.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from .design import Region
+from .errors import InputError
+from .topology import load_topology_file
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One experiment: the team, the region, the schedule's length and seed, the initial spread."""
+
+    agents: int
+    dimensions: int
+    hmax: float              # s, longest sampling interval (exclusive)
+    lambda_min: float        # lower end of the certified Laplacian spectrum
+    lambda_max: float        # upper end
+    switch_every: int        # samples between topology switches
+    steps: int               # sampling intervals; states are sampled steps + 1 times
+    seed: int
+    topology_file: str = ""  # YAML list of topologies; empty: random topologies in the region
+    initial_position_spread: float = 1.0   # m, positions uniform in [-spread, spread]
+    initial_velocity_spread: float = 1.0   # m/s
+    tolerance: float = 0.0   # stop once the disagreement is below this (0: run every step)
+    gain: tuple = ()         # (k_position, k_velocity); empty: Algorithm 1's design
+    base_dir: str = field(default="", compare=False)  # resolves a relative topology_file
+
+    @property
+    def region(self) -> Region:
+        return Region(self.hmax, self.lambda_min, self.lambda_max)
+
+    def topology_path(self) -> Path | None:
+        if not self.topology_file:
+            return None
+        path = Path(self.topology_file)
+        if not path.is_absolute() and self.base_dir:
+            path = Path(self.base_dir) / path
+        return path
+
+    def topologies_from_file(self) -> np.ndarray | None:
+        path = self.topology_path()
+        return None if path is None else load_topology_file(path, self.agents, self.region)
+
+    def parameters(self) -> dict[str, Any]:
+        """The config as ROS parameter values (the topology file as an absolute path)."""
+        values = {key: getattr(self, key) for key in KEYS}
+        values["gain"] = [float(v) for v in self.gain]
+        path = self.topology_path()
+        values["topology_file"] = str(path.resolve()) if path else ""
+        return values
+
+    def replace(self, **changes) -> "ExperimentConfig":
+        return from_mapping({**self.parameters(), **changes}, self.base_dir)
+
+
+REQUIRED = ("agents", "dimensions", "hmax", "lambda_min", "lambda_max", "switch_every", "steps", "seed")
+OPTIONAL = ("topology_file", "initial_position_spread", "initial_velocity_spread", "tolerance", "gain")
+KEYS = REQUIRED + OPTIONAL
+
+
+def _integer(key: str, value: Any, low: int, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{key}: must be an integer (got {value!r})")
+    if value < low or (high is not None and value > high):
+        rule = f">= {low}" if high is None else f"in {low}..{high}"
+        raise InputError(f"{key}: must be {rule} (got {value})")
+    return int(value)
+
+
+def _real(key: str, value: Any, low: float | None = None, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"{key}: must be a number (got {value!r})")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{key}: must be finite (got {value})")
+    if low is not None and (value <= low if strict else value < low):
+        raise InputError(f"{key}: must be {'>' if strict else '>='} {low} (got {value})")
+    return value
+
+
+def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> ExperimentConfig:
+    """Validate a flat mapping of parameters into an ExperimentConfig."""
+    if not isinstance(values, Mapping):
+        raise InputError("config: ros__parameters must be a mapping of keys to values")
+    unknown = sorted(set(values) - set(KEYS))
+    if unknown:
+        raise InputError(f"{unknown[0]}: unknown key (known: {', '.join(KEYS)})")
+    missing = [key for key in REQUIRED if key not in values]
+    if missing:
+        raise InputError(f"{missing[0]}: required key is missing")
+    gain = values.get("gain", ())
+    if not isinstance(gain, (list, tuple, np.ndarray)) or len(gain) not in (0, 2):
+        raise InputError(f"gain: must be empty or [k_position, k_velocity] (got {gain!r})")
+    topology_file = values.get("topology_file", "")
+    if not isinstance(topology_file, str):
+        raise InputError(f"topology_file: must be a path string (got {topology_file!r})")
+    config = ExperimentConfig(
+        agents=_integer("agents", values["agents"], 2),
+        dimensions=_integer("dimensions", values["dimensions"], 1, 3),
+        hmax=_real("hmax", values["hmax"], 0.0, strict=True),
+        lambda_min=_real("lambda_min", values["lambda_min"], 0.0, strict=True),
+        lambda_max=_real("lambda_max", values["lambda_max"], 0.0, strict=True),
+        switch_every=_integer("switch_every", values["switch_every"], 1),
+        steps=_integer("steps", values["steps"], 1),
+        seed=_integer("seed", values["seed"], 0, 2**63 - 1),
+        topology_file=topology_file,
+        initial_position_spread=_real("initial_position_spread", values.get("initial_position_spread", 1.0), 0.0),
+        initial_velocity_spread=_real("initial_velocity_spread", values.get("initial_velocity_spread", 1.0), 0.0),
+        tolerance=_real("tolerance", values.get("tolerance", 0.0), 0.0),
+        gain=tuple(_real(f"gain[{i}]", v) for i, v in enumerate(gain)),
+        base_dir=str(base_dir),
+    )
+    config.region  # checks the lambda interval is not inverted
+    if config.hmax * 1e9 < 2:
+        raise InputError(f"hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got {config.hmax})")
+    return config
+
+
+def parameter_section(document: Any, source: str) -> Mapping[str, Any]:
+    """The ``/**: ros__parameters:`` mapping of a parameter file."""
+    if not isinstance(document, dict) or "/**" not in document:
+        raise InputError(f"{source}: must be a ROS 2 parameter file with a '/**' section")
+    section = document["/**"]
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        raise InputError(f"{source}: '/**' must hold a 'ros__parameters' mapping")
+    return section["ros__parameters"]
+
+
+def load_config(path: str | Path, **overrides: Any) -> ExperimentConfig:
+    """Read and validate a parameter file; ``overrides`` (not None) replace its values."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise InputError(f"config: cannot read {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise InputError(f"config: {path} is not valid YAML ({error.__class__.__name__})") from None
+    values = dict(parameter_section(document, str(path)))
+    values.update({key: value for key, value in overrides.items() if value is not None})
+    return from_mapping(values, path.parent)

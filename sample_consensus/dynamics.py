@@ -1,0 +1,72 @@
+"""Exact zero-order-hold discretisation and the sampled consensus law.
+
+Every agent moves along each axis as a double integrator (position in m, velocity in m/s,
+input in m/s^2, REP 103 units). The input is held constant between samples, so stepping with
+F(h) = e^{Ah} and G(h) = (int_0^h e^{A tau} d tau) B is exact, not an integration scheme.
+The reference simulator and the agent nodes both step with the functions below.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+#: Continuous-time double integrator (per axis): state (position, velocity), input acceleration.
+DOUBLE_INTEGRATOR_A = np.array([[0.0, 1.0], [0.0, 0.0]])
+DOUBLE_INTEGRATOR_B = np.array([[0.0], [1.0]])
+
+NANOSECONDS_PER_SECOND = 1_000_000_000
+
+
+def zoh(a: np.ndarray, b: np.ndarray, h) -> tuple[np.ndarray, np.ndarray]:
+    """F(h), G(h) for any (A, B), from one matrix exponential of the augmented [[A, B], [0, 0]] h.
+
+    ``h`` may be an array; the results then carry its shape in front: (..., n, n) and (..., n, m).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n, m = b.shape
+    h = np.asarray(h, dtype=float)
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = a
+    augmented[:n, n:] = b
+    exponential = expm(h[..., None, None] * augmented)
+    return exponential[..., :n, :n], exponential[..., :n, n:]
+
+
+def double_integrator_zoh(h) -> tuple[np.ndarray, np.ndarray]:
+    """Closed form of ``zoh`` for the double integrator: F = [[1, h], [0, 1]], G = [[h^2/2], [h]]."""
+    h = np.asarray(h, dtype=float)
+    one = np.ones_like(h)
+    zero = np.zeros_like(h)
+    f = np.stack([np.stack([one, h], -1), np.stack([zero, one], -1)], -2)
+    g = np.stack([h * h / 2.0, h], -1)[..., None]
+    return f, g
+
+
+def step_double_integrator(position, velocity, acceleration, h):
+    """Advance every axis by h seconds under a held acceleration (exact ZOH).
+
+    Arrays broadcast: an agent steps its (dimensions,) state with a scalar h, the simulator steps
+    (runs, agents, dimensions) with h shaped (runs, 1, 1).
+    """
+    new_position = position + h * velocity + (0.5 * h * h) * acceleration
+    new_velocity = velocity + h * acceleration
+    return new_position, new_velocity
+
+
+def consensus_input(gain, laplacian_rows, position, velocity):
+    """u_i = K sum_j w_ij (x_j(t_k) - x_i(t_k)) = -sum_j L_ij K x_j(t_k), per axis.
+
+    K = (k_position, k_velocity) is the same for every agent, so the sum is taken once over
+    z = k_position p + k_velocity v. The simulator passes the whole Laplacian (runs, N, N) and the
+    team's samples (runs, N, dimensions); an agent passes its own row (1, N) and the samples
+    (N, dimensions) of itself and its neighbours (any value where L_ij = 0).
+    """
+    z = float(gain[0]) * position + float(gain[1]) * velocity
+    return -(laplacian_rows @ z)
+
+
+def seconds(nanoseconds) -> np.ndarray | float:
+    """Sampling intervals travel as whole nanoseconds; the dynamics take seconds."""
+    return np.asarray(nanoseconds, dtype=np.int64) / NANOSECONDS_PER_SECOND

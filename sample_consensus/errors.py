@@ -1,0 +1,9 @@
+"""The one error type the package raises for input a user can fix."""
+
+
+class InputError(ValueError):
+    """Bad configuration, command line, topology or message content.
+
+    The message names the offending key or quantity, its value and the rule it breaks, so that the
+    command line can print it as one line and exit with status 2.
+    """

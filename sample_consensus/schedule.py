@@ -1,0 +1,79 @@
+"""The one seeded source of sampling instants, topology sequences and initial states.
+
+The reference simulator and the supervisor node both call ``draw_schedule``; agents and the
+simulator both call ``initial_state``. Run r of seed s is the same wherever it is drawn, so a
+distributed run can be compared with the simulator sample by sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ExperimentConfig
+from .dynamics import NANOSECONDS_PER_SECOND
+from .topology import random_topologies
+
+#: Independent random streams of one (seed, run).
+_SCHEDULE_STREAM = 0
+_INITIAL_STATE_STREAM = 1
+
+
+def _rng(seed: int, run: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, run, stream]))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Sampling intervals and the topology in force at each sample.
+
+    ``h_ns[k]`` = t_{k+1} - t_k in whole nanoseconds, drawn from the open interval (0, hmax);
+    during [t_k, t_{k+1}) the weights in force are ``weights[topology_index[k]]``.
+    """
+
+    h_ns: np.ndarray            # (steps,) int64
+    topology_index: np.ndarray  # (steps,) int64
+    weights: np.ndarray         # (topologies, agents, agents)
+
+    @property
+    def stamps_ns(self) -> np.ndarray:
+        """t_0 = 0, t_1, ..., t_steps in nanoseconds."""
+        return np.concatenate([[0], np.cumsum(self.h_ns)])
+
+    def switches_at(self, k: int) -> bool:
+        """Whether a new topology takes effect at sample k."""
+        return k == 0 or (k < self.topology_index.size and self.topology_index[k] != self.topology_index[k - 1])
+
+
+def hmax_ns(config: ExperimentConfig) -> int:
+    return int(round(config.hmax * NANOSECONDS_PER_SECOND))
+
+
+def draw_schedule(config: ExperimentConfig, run: int = 0, file_topologies: np.ndarray | None = None) -> Schedule:
+    """Intervals uniform on the whole nanoseconds of (0, hmax); a new topology every switch_every samples.
+
+    With topologies from a file, each switch picks one of them uniformly (the paper's Example 1);
+    otherwise each switch draws a fresh random topology inside the region (Example 2).
+    Pass ``file_topologies`` to reuse an already loaded and validated file.
+    """
+    rng = _rng(config.seed, run, _SCHEDULE_STREAM)
+    h_ns = rng.integers(1, hmax_ns(config), size=config.steps, dtype=np.int64)
+    switches = -(-config.steps // config.switch_every)
+    segment = np.arange(config.steps) // config.switch_every
+    if file_topologies is None:
+        file_topologies = config.topologies_from_file()
+    if file_topologies is not None:
+        choice = rng.integers(0, len(file_topologies), size=switches)
+        return Schedule(h_ns, choice[segment], file_topologies)
+    weights = random_topologies(rng, switches, config.agents, config.region)
+    return Schedule(h_ns, segment.astype(np.int64), weights)
+
+
+def initial_state(config: ExperimentConfig, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities (agents, dimensions), uniform within the configured spreads."""
+    rng = _rng(config.seed, run, _INITIAL_STATE_STREAM)
+    shape = (config.agents, config.dimensions)
+    position = rng.uniform(-config.initial_position_spread, config.initial_position_spread, shape)
+    velocity = rng.uniform(-config.initial_velocity_spread, config.initial_velocity_spread, shape)
+    return position, velocity

@@ -1,0 +1,103 @@
+"""Vectorised reference simulator: many Monte Carlo runs of the sampled consensus at once.
+
+State arrays are (runs, agents, dimensions). Each step applies the sampled law with the weights in
+force and advances with the exact ZOH step, the same functions the agent nodes call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .config import ExperimentConfig
+from .dynamics import consensus_input, seconds, step_double_integrator
+from .topology import laplacian
+from .schedule import Schedule, draw_schedule, initial_state
+
+
+def disagreement(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """max_ij |x_i - x_j|_inf over agents (axis -2), for every leading index.
+
+    With the infinity norm the pairwise maximum is the largest range of any state component, so
+    it costs O(N) instead of O(N^2).
+    """
+    spread_p = position.max(axis=-2) - position.min(axis=-2)
+    spread_v = velocity.max(axis=-2) - velocity.min(axis=-2)
+    return np.maximum(spread_p.max(axis=-1), spread_v.max(axis=-1))
+
+
+def lyapunov(position: np.ndarray, velocity: np.ndarray, transform: np.ndarray) -> np.ndarray:
+    """V(x) = sqrt(sum_i |T^-1 (x_i - mean(x))|^2), summed over agents and axes."""
+    t_inv = np.linalg.inv(transform)
+    dp = position - position.mean(axis=-2, keepdims=True)
+    dv = velocity - velocity.mean(axis=-2, keepdims=True)
+    y0 = t_inv[0, 0] * dp + t_inv[0, 1] * dv
+    y1 = t_inv[1, 0] * dp + t_inv[1, 1] * dv
+    return np.sqrt((y0 * y0 + y1 * y1).sum(axis=(-2, -1)))
+
+
+@dataclass
+class SimulationResult:
+    """Per-sample records of every run; trajectories only when asked for."""
+
+    h: np.ndarray                 # (runs, steps) s
+    disagreement: np.ndarray      # (runs, steps + 1)
+    lyapunov: np.ndarray          # (runs, steps + 1)
+    topology_index: np.ndarray    # (runs, steps)
+    weights: np.ndarray | None = None    # (runs, topologies, agents, agents)
+    position: np.ndarray | None = None   # (runs, steps + 1, agents, dimensions) m
+    velocity: np.ndarray | None = None   # m/s
+
+    def trajectories(self) -> dict[str, np.ndarray]:
+        return {
+            "h": self.h, "position": self.position, "velocity": self.velocity,
+            "weights": self.weights, "topology_index": self.topology_index,
+            "disagreement": self.disagreement, "lyapunov": self.lyapunov,
+        }
+
+
+def draw_runs(config: ExperimentConfig, runs: int) -> list[Schedule]:
+    """Schedules of runs 0..runs-1; a topology file is read and validated once."""
+    file_topologies = config.topologies_from_file()
+    return [draw_schedule(config, run, file_topologies) for run in range(runs)]
+
+
+def simulate(config: ExperimentConfig, gain, transform, runs: int = 1, save_trajectories: bool = False,
+             progress: Callable[[int], None] | None = None) -> SimulationResult:
+    """Simulate ``runs`` runs of ``config`` (run r uses the schedule and initial state of (seed, r))."""
+    schedules = draw_runs(config, runs)
+    steps = config.steps
+    h_ns = np.stack([s.h_ns for s in schedules])
+    topology_index = np.stack([s.topology_index for s in schedules])
+    states = [initial_state(config, run) for run in range(runs)]
+    position = np.stack([p for p, _ in states])
+    velocity = np.stack([v for _, v in states])
+    h = seconds(h_ns)
+
+    shape = (runs, steps + 1)
+    record_d, record_v = np.empty(shape), np.empty(shape)
+    record_d[:, 0] = disagreement(position, velocity)
+    record_v[:, 0] = lyapunov(position, velocity, transform)
+    if save_trajectories:
+        traj_p = np.empty((runs, steps + 1, config.agents, config.dimensions))
+        traj_v = np.empty_like(traj_p)
+        traj_p[:, 0], traj_v[:, 0] = position, velocity
+    in_force = None
+    for k in range(steps):
+        if in_force is None or np.any(topology_index[:, k] != topology_index[:, k - 1]):
+            in_force = laplacian(np.stack([s.weights[s.topology_index[k]] for s in schedules]))
+        u = consensus_input(gain, in_force, position, velocity)
+        position, velocity = step_double_integrator(position, velocity, u, h[:, k, None, None])
+        record_d[:, k + 1] = disagreement(position, velocity)
+        record_v[:, k + 1] = lyapunov(position, velocity, transform)
+        if save_trajectories:
+            traj_p[:, k + 1], traj_v[:, k + 1] = position, velocity
+        if progress is not None:
+            progress(k + 1)
+    result = SimulationResult(h, record_d, record_v, topology_index)
+    if save_trajectories:
+        result.weights = np.stack([s.weights for s in schedules])
+        result.position, result.velocity = traj_p, traj_v
+    return result

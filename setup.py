@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "sample_consensus"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools", "numpy", "scipy", "matplotlib", "PyYAML", "tqdm"],
+    zip_safe=True,
+    maintainer="sample_consensus maintainers",
+    maintainer_email="maintainers@users.noreply.sampleconsensus.example",
+    description="Certified sampled-data consensus of double integrators, with rclpy nodes",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "sample-consensus = sample_consensus.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,22 @@
+"""Shared fixtures. ROS isolation (own domain, localhost only) is set before any rclpy import."""
+
+import os
+import random
+from pathlib import Path
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import pytest  # noqa: E402
+
+from sample_consensus.config import from_mapping  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG_DIR = REPO / "config"
+
+
+@pytest.fixture
+def small_config():
+    """Five agents in one dimension, random topologies, switching every sample."""
+    return from_mapping(dict(agents=5, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                             switch_every=1, steps=30, seed=7))
