@@ -53,6 +53,18 @@ def _print(payload: dict, as_json: bool) -> None:
         print(f"{key:>20}: {value}")
 
 
+def _heatmap(args, gain, transform, payload: dict) -> None:
+    """Write the sigma_max heatmap when --plot is given."""
+    from .certificate import heatmap
+    from .plots import heatmap_figure
+
+    if args.plot:
+        hs, lams, values = heatmap(gain, transform, _region(args))
+        heatmap_figure(hs, lams, values, args.plot,
+                       f"K = [{gain[0]:.4g}, {gain[1]:.4g}], max on grid {values.max():.6f}")
+        payload["plot"] = args.plot
+
+
 def cmd_design(args) -> int:
     from .certificate import certify
     from .design import design_gain
@@ -68,6 +80,7 @@ def cmd_design(args) -> int:
         **certificate.as_dict(),
         "region": {"hmax": region.hmax, "lambda_min": region.lambda_min, "lambda_max": region.lambda_max},
     }
+    _heatmap(args, design.gain, design.transform, payload)
     _print(payload, args.json)
     return 0
 
@@ -84,8 +97,7 @@ def _transform(args):
 
 
 def cmd_certify(args) -> int:
-    from .certificate import certify, heatmap
-    from .plots import heatmap_figure
+    from .certificate import certify
 
     region = _region(args)
     gain = np.array(args.gain, dtype=float)
@@ -94,11 +106,7 @@ def cmd_certify(args) -> int:
     transform = _transform(args)
     certificate = certify(gain, transform, region)
     payload = {"K": gain, "T": transform, **certificate.as_dict()}
-    if args.plot:
-        hs, lams, values = heatmap(gain, transform, region)
-        heatmap_figure(hs, lams, values, args.plot,
-                       f"K = [{gain[0]:.4g}, {gain[1]:.4g}], max on grid {values.max():.6f}")
-        payload["plot"] = args.plot
+    _heatmap(args, gain, transform, payload)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
 
@@ -146,6 +154,43 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from .launch import RunOptions, run
+
+    config = _load(args)
+    from .certificate import certify
+    from .design import controller
+
+    gain, transform = controller(config.region, config.gain)
+    if not certify(gain, transform, config.region).certified:
+        raise InputError(f"gain {gain.tolist()} is not certified for the region; refusing to run")
+    config.topologies_from_file()  # a bad topology file is refused before any process starts
+    if args.time_scale < 0:
+        raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
+    out = Path(args.out or Path("runs") / Path(args.config).stem)
+    with tqdm(total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr) as bar:
+        def progress(record):
+            bar.n = record["progress"]
+            bar.set_postfix(disagreement=f"{record['disagreement']:.3e}", V=f"{record['lyapunov']:.3e}", refresh=False)
+            bar.refresh()
+
+        options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
+                             time_scale=args.time_scale, domain_id=args.domain_id,
+                             discovery_range=args.discovery_range, progress=progress)
+        try:
+            summary = run(config, options)
+        except RuntimeError as error:
+            bar.close()
+            print(f"sample-consensus: run failed: {error}", file=sys.stderr)
+            return 1
+    print(f"{summary['samples']} samples in {summary['wall_time_s']:.2f} s ({summary['samples_per_second']:.0f}/s) "
+          f"over {summary['launcher']['processes']} processes; final disagreement {summary['final_disagreement']:.3e}; "
+          f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sample-consensus", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=__version__)
@@ -156,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--lambda-min", type=float, required=True, help="smallest nonzero Laplacian eigenvalue")
         p.add_argument("--lambda-max", type=float, required=True, help="largest Laplacian eigenvalue")
         p.add_argument("--json", action="store_true", help="print JSON")
+        p.add_argument("--plot", help="write the sigma_max heatmap over the region to this PNG file")
 
     p = sub.add_parser("design", help="Algorithm 1's gain for a region, with its certificate")
     region_flags(p)
@@ -165,22 +211,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gain", type=float, nargs=2, metavar=("KP", "KV"), required=True)
     p.add_argument("--transform", type=float, nargs=4, metavar=("T11", "T12", "T21", "T22"),
                    help="the transformation T (default: Algorithm 1's T for the region)")
-    p.add_argument("--plot", help="write the sigma_max heatmap to this PNG file")
     region_flags(p)
     p.set_defaults(func=cmd_certify)
 
-    def experiment_flags(p):
+    def experiment_flags(p, out_required=True):
         p.add_argument("config", help="ROS 2 parameter file (see config/)")
         p.add_argument("--agents", type=int)
         p.add_argument("--steps", type=int)
         p.add_argument("--seed", type=int)
-        p.add_argument("--out", required=True, help="output folder")
+        p.add_argument("--out", required=out_required, help="output folder")
 
     p = sub.add_parser("simulate", help="reference simulation, many Monte Carlo runs")
     experiment_flags(p)
     p.add_argument("--runs", type=int, default=100)
     p.add_argument("--save-trajectories", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("run", help="the distributed system: a supervisor and agent processes")
+    experiment_flags(p, out_required=False)
+    p.add_argument("--agents-per-process", type=int, default=1)
+    p.add_argument("--paced", action="store_true", help="wait h_k * time-scale of wall time between samples")
+    p.add_argument("--time-scale", type=float, default=1.0)
+    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one of the run's own)")
+    p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes")
+    p.set_defaults(func=cmd_run)
     return parser
 
 

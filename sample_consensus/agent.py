@@ -1,0 +1,299 @@
+"""AgentNode: one agent's double-integrator state and the sampled consensus law.
+
+At sample k the agent advances its own state from t_{k-1} to t_k under the input it held
+(the exact ZOH step of the core), publishes x_i(t_k) stamped t_k, and, once it has the topology
+the sample names and every neighbour's state stamped t_k, computes u_i(t_k) and holds it.
+Messages are matched by stamp, never by arrival order: a sample that arrives early waits in a
+queue, states of later instants wait in a buffer, and nothing waits inside a callback.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import UInt64MultiArray
+
+from . import protocol
+from .design import controller
+from .dynamics import consensus_input, seconds, step_double_integrator
+from .errors import InputError
+from .schedule import initial_state
+from .topology import laplacian, validate_topology
+
+
+#: Instants whose states may wait for their sample; the lockstep needs at most two.
+MAX_BUFFERED_INSTANTS = 8
+
+
+class AgentNode(Node):
+    """Agent ``agent_id`` of a team configured by the experiment parameters."""
+
+    def __init__(self, agent_id: int, *, context=None, parameter_overrides=(), supervisor_timeout: float = 5.0):
+        overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
+        super().__init__(protocol.agent_name(agent_id), context=context, parameter_overrides=overrides)
+        self.agent_id = self.declare_parameter("agent_id", agent_id).value
+        self.config = protocol.declare_experiment(self)
+        if not 0 <= self.agent_id < self.config.agents:
+            raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
+        self.supervisor_timeout = supervisor_timeout
+        self.gain, _ = controller(self.config.region, self.config.gain)
+        position, velocity = initial_state(self.config)
+        self.position = position[self.agent_id].copy()
+        self.velocity = velocity[self.agent_id].copy()
+        self.held_input = np.zeros(self.config.dimensions)
+        self.last_stamp_ns: int | None = None
+
+        self.pending_samples: deque[tuple[int, int, int]] = deque()
+        self.current: tuple[int, int, int] | None = None     # sample waiting for its neighbours
+        self.laplacian_rows: dict[int, np.ndarray] = {}      # topology stamp -> own Laplacian row
+        self.refused_topologies: set[int] = set()
+        self.neighbour_states: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self.dropped: dict[str, int] = {}
+        self.finished = False
+        self.failure: str | None = None
+        self.ready = False
+        self._supervisor_missing_since: float | None = None
+
+        self.state_publisher = self.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
+        self.sample_subscription = self.create_subscription(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_QOS)
+        self.topology_subscription = self.create_subscription(
+            Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_QOS)
+        self.state_subscription = self.create_subscription(
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_QOS)
+        self.run_subscription = self.create_subscription(
+            DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
+        self._publish_status("waiting for discovery")
+        self.watch_timer = self.create_timer(0.02, self._watch)
+
+    # --- discovery and supervision ------------------------------------------------------------
+
+    def _watch(self) -> None:
+        """Say ready once every endpoint is matched; afterwards, notice a vanished supervisor."""
+        n = self.config.agents
+        if not self.ready:
+            if (self.state_publisher.get_subscription_count() >= n + 1
+                    and self.state_subscription.get_publisher_count() >= n
+                    and self.sample_subscription.get_publisher_count() >= 1
+                    and self.topology_subscription.get_publisher_count() >= 1
+                    and self.run_subscription.get_publisher_count() >= 1):
+                self.ready = True
+                self._publish_status("ready")
+            return
+        if self.sample_subscription.get_publisher_count() == 0 and not self.finished:
+            now = time.monotonic()
+            self._supervisor_missing_since = self._supervisor_missing_since or now
+            if now - self._supervisor_missing_since > self.supervisor_timeout:
+                self.held_input[:] = 0.0
+                self._fail(f"supervisor lost for {self.supervisor_timeout:.1f} s; holding zero input")
+        else:
+            self._supervisor_missing_since = None
+
+    def _publish_status(self, message: str, level=DiagnosticStatus.OK) -> None:
+        dropped = ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
+        self.status_publisher.publish(protocol.status_message(
+            self.get_name(), message, level, agent_id=self.agent_id, dropped=dropped))
+
+    def _fail(self, reason: str) -> None:
+        self.failure = reason
+        self.finished = True
+        self.get_logger().error(reason)
+        self._publish_status(reason, DiagnosticStatus.ERROR)
+
+    def _drop(self, cause: str, detail: str) -> None:
+        count = self.dropped.get(cause, 0) + 1
+        self.dropped[cause] = count
+        self.get_logger().warning(f"dropped a message ({cause}): {detail}", throttle_duration_sec=1.0)
+
+    # --- callbacks ----------------------------------------------------------------------------
+
+    def _on_run_status(self, msg: DiagnosticStatus) -> None:
+        if msg.message in ("finished", "aborted"):
+            self.finished = True
+            self._publish_status("finished")
+
+    def _on_sample(self, msg: UInt64MultiArray) -> None:
+        try:
+            sample = protocol.decode_sample(msg)
+        except InputError as error:
+            self._drop("malformed sample", str(error))
+            return
+        self.pending_samples.append(sample)
+        self._advance()
+
+    def _on_topology(self, msg: Image) -> None:
+        try:
+            effective_ns, weights = protocol.decode_topology(msg, self.config.agents)
+            validate_topology(weights, self.config.region, f"topology from t={effective_ns} ns")
+        except InputError as error:
+            self.refused_topologies.add(protocol.nanoseconds(msg.header.stamp))
+            self.get_logger().error(f"refused a topology outside the certified region: {error}")
+            self.dropped["refused topology"] = self.dropped.get("refused topology", 0) + 1
+            self._advance()
+            return
+        self.laplacian_rows[effective_ns] = laplacian(weights)[self.agent_id]
+        self._advance()
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            index, stamp_ns, position, velocity = protocol.decode_state(msg, self.config.agents, self.config.dimensions)
+        except InputError as error:
+            self._drop("malformed state", str(error))
+            return
+        if index == self.agent_id:
+            if stamp_ns != self.last_stamp_ns or not (np.array_equal(position, self.position)
+                                                      and np.array_equal(velocity, self.velocity)):
+                self._drop("impostor", f"a state claiming to be {msg.header.frame_id} at t={stamp_ns} ns")
+            return  # our own sample, echoed back by the shared topic
+        if self.last_stamp_ns is not None and (stamp_ns < self.last_stamp_ns or (
+                stamp_ns == self.last_stamp_ns and self.current is None)):
+            return  # a sample already taken: this sender is not a neighbour of ours at it
+        states = self.neighbour_states.get(stamp_ns)
+        if states is None:
+            if len(self.neighbour_states) >= MAX_BUFFERED_INSTANTS:
+                self._drop("unexpected stamp", f"{msg.header.frame_id} at t={stamp_ns} ns")
+                return
+            states = self.neighbour_states[stamp_ns] = {}
+        if index in states:
+            self._drop("duplicate state", f"{msg.header.frame_id} at t={stamp_ns} ns")
+            return
+        states[index] = (position, velocity)
+        self._advance()
+
+    # --- the sampled law ------------------------------------------------------------------------
+
+    def _row_in_force(self, topology_stamp_ns: int) -> np.ndarray | None:
+        """The Laplacian row the sample names; for a refused one, the last valid row before it."""
+        if topology_stamp_ns in self.laplacian_rows:
+            return self.laplacian_rows[topology_stamp_ns]
+        if topology_stamp_ns in self.refused_topologies:
+            earlier = [s for s in self.laplacian_rows if s < topology_stamp_ns]
+            if earlier:
+                return self.laplacian_rows[max(earlier)]
+        return None
+
+    def _advance(self) -> None:
+        """Take every step the messages received so far allow."""
+        while not self.finished:
+            if self.current is None:
+                if not self.pending_samples:
+                    return
+                k, stamp_ns, topology_ns = self.pending_samples.popleft()
+                if self.last_stamp_ns is not None:
+                    if stamp_ns <= self.last_stamp_ns:
+                        self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
+                        continue
+                    h = seconds(stamp_ns - self.last_stamp_ns)
+                    self.position, self.velocity = step_double_integrator(
+                        self.position, self.velocity, self.held_input, h)
+                self.last_stamp_ns = stamp_ns
+                self.state_publisher.publish(protocol.state_message(
+                    self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
+                self.current = (k, stamp_ns, topology_ns)
+            k, stamp_ns, topology_ns = self.current
+            row = self._row_in_force(topology_ns)
+            if row is None:
+                return
+            states = self.neighbour_states.setdefault(stamp_ns, {})
+            states[self.agent_id] = (self.position, self.velocity)
+            neighbours = np.flatnonzero(row)
+            if not all(j in states for j in neighbours):
+                return
+            position = np.zeros((self.config.agents, self.config.dimensions))
+            velocity = np.zeros_like(position)
+            for j in neighbours:
+                position[j], velocity[j] = states[j]
+            self.held_input = consensus_input(self.gain, row[None, :], position, velocity)[0]
+            self.current = None
+            for old in [s for s in self.neighbour_states if s <= stamp_ns]:
+                del self.neighbour_states[old]
+            for old in [s for s in self.laplacian_rows if s < topology_ns]:
+                del self.laplacian_rows[old]
+
+
+def run_nodes(nodes, context, done) -> None:
+    """Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, with a finite timeout.
+
+    The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
+    a timeout it ignores SIGTERM; spinning in short slices keeps the process responsive.
+    """
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while context.ok() and not done():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+
+
+def _parse_ids(text: str) -> list[int]:
+    try:
+        ids = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--ids: must be comma-separated integers (got {text!r})") from None
+    if len(set(ids)) != len(ids):
+        raise InputError(f"--ids: each agent once (got {text!r})")
+    return ids
+
+
+def _agent_id_parameter(context) -> int:
+    """Read agent_id from the command line's parameters before the node, named after it, exists."""
+    probe = Node("agent", context=context, start_parameter_services=False, enable_rosout=False)
+    try:
+        value = probe.declare_parameter("agent_id", descriptor=ParameterDescriptor(dynamic_typing=True)).value
+    finally:
+        probe.destroy_node()
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"agent_id: must be an integer, e.g. --ros-args -p agent_id:=3 (got {value!r})")
+    return value
+
+
+def main(argv=None) -> int:
+    """`agent --ros-args -p agent_id:=3 --params-file config/example1.yaml`; several agents in one
+    process with `agent --ids 0,1,2 --ros-args --params-file ...`."""
+    import argparse
+
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(prog="agent", description="sample_consensus agent node(s)")
+    parser.add_argument("--ids", help="comma-separated agent ids hosted by this process")
+    args = parser.parse_args(remove_ros_args(argv)[1:])
+    context = rclpy.Context()
+    rclpy.init(args=argv, context=context)
+    nodes = []
+    try:
+        ids = _parse_ids(args.ids) if args.ids else [_agent_id_parameter(context)]
+        nodes.extend(AgentNode(agent_id, context=context) for agent_id in ids)
+        run_nodes(nodes, context, lambda: all(node.finished for node in nodes))
+        failures = [f"{node.get_name()}: {node.failure}" for node in nodes if node.failure]
+        for failure in failures:
+            print(f"agent: {failure}", file=sys.stderr)
+        return 1 if failures else 0
+    except InputError as error:
+        print(f"agent: error: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

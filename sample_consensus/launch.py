@@ -1,0 +1,230 @@
+"""Process launcher for `sample-consensus run`: a supervisor and the agents as separate processes.
+
+Every child is started from the package's node entry points, in its own session so that a Ctrl-C
+reaches the launcher, which then ends each child by its PID (SIGINT, then SIGTERM, then SIGKILL
+after a grace period). A child failing ends the run; the launcher exits nonzero.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .config import ExperimentConfig
+from .errors import InputError
+
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    log: Path
+
+    def tail(self, lines: int = 5) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").strip().splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+@dataclass
+class RunOptions:
+    out: Path
+    agents_per_process: int = 1
+    paced: bool = False
+    time_scale: float = 1.0
+    domain_id: int | None = None         # None: a random domain of the run's own
+    discovery_range: str = "LOCALHOST"
+    start_timeout: float = 60.0
+    progress: object = None              # callable(dict) for each progress line
+    extra_env: dict = field(default_factory=dict)
+
+
+def choose_domain_id() -> int:
+    """A domain of the run's own (1..100: valid for Fast DDS's default port mapping)."""
+    return random.SystemRandom().randint(1, 100)
+
+
+def discovery_profile() -> Path:
+    return Path(__file__).resolve().parent / "fastdds_discovery.xml"
+
+
+def child_environment(options: RunOptions, domain_id: int) -> dict:
+    env = {**os.environ, **options.extra_env}
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
+    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(discovery_profile()))
+    env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def write_params(config: ExperimentConfig, path: Path) -> None:
+    """The effective experiment (file plus overrides) as one parameter file for every process."""
+    values = {k: v for k, v in config.parameters().items() if not (isinstance(v, list) and not v)}
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
+
+
+def agent_groups(agents: int, per_process: int) -> list[list[int]]:
+    if per_process < 1:
+        raise InputError(f"--agents-per-process: must be >= 1 (got {per_process})")
+    ids = list(range(agents))
+    return [ids[i:i + per_process] for i in range(0, agents, per_process)]
+
+
+def _start(name: str, argv: list[str], env: dict, logs: Path, stdout=None) -> Child:
+    log = logs / f"{name}.log"
+    with open(log, "wb") as stream:
+        process = subprocess.Popen(argv, env=env, stdout=stdout or stream, stderr=stream,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+    return Child(name, process, log)
+
+
+def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
+    """End every child still running, by PID: SIGINT, SIGTERM, then SIGKILL. Returns the killed."""
+    killed = []
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [c for c in children if c.process.poll() is None]
+        if not alive:
+            break
+        for child in alive:
+            try:
+                os.kill(child.process.pid, sig)
+            except ProcessLookupError:
+                pass
+            if sig == signal.SIGKILL:
+                killed.append(child.name)
+        deadline = time.monotonic() + grace
+        for child in alive:
+            try:
+                child.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    return killed
+
+
+def _read_progress(stream, callback) -> None:
+    for line in iter(stream.readline, b""):
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if callback is not None and isinstance(record, dict) and "progress" in record:
+            callback(record)
+
+
+def run(config: ExperimentConfig, options: RunOptions) -> dict:
+    """Run the distributed experiment; returns the summary. Raises RuntimeError on failure."""
+    out = options.out
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    for stale in ("summary.json", "trajectories.npz"):
+        (out / stale).unlink(missing_ok=True)
+    params = out / "params.yaml"
+    write_params(config, params)
+    domain_id = options.domain_id if options.domain_id is not None else choose_domain_id()
+    env = child_environment(options, domain_id)
+    python = [sys.executable, "-m"]
+    ros_args = ["--ros-args", "--params-file", str(params)]
+    groups = agent_groups(config.agents, options.agents_per_process)
+
+    started = time.monotonic()
+    children: list[Child] = []
+    reader = None
+    try:
+        supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
+                                           "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
+                                           "-p", f"time_scale:={float(options.time_scale)}",
+                                           "-p", f"start_timeout:={float(options.start_timeout)}"],
+                            env, logs, stdout=subprocess.PIPE)
+        children.append(supervisor)
+        reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress), daemon=True)
+        reader.start()
+        for ids in groups:
+            name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
+            children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args],
+                                   env, logs))
+        failure = _supervise(children, supervisor)
+        if failure is None:
+            agents = [c for c in children if c is not supervisor]
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and any(c.process.poll() is None for c in agents):
+                time.sleep(0.05)
+            late = [c.name for c in agents if c.process.poll() is None]
+            failed = [c for c in agents if c.process.poll() not in (None, 0)]
+            if failed:
+                failure = f"{failed[0].name} exited with {failed[0].process.returncode}: {failed[0].tail()}"
+            elif late:
+                failure = f"agents still running 10 s after the run finished: {', '.join(late)}"
+    finally:
+        killed = stop_children(children)
+        if reader is not None:
+            reader.join(timeout=2.0)
+    leftover = [c.name for c in children if c.process.poll() is None]
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {"outcome": "failed"}
+    summary["launcher"] = {
+        "processes": len(children), "agents_per_process": options.agents_per_process, "domain_id": domain_id,
+        "discovery_range": options.discovery_range, "total_wall_time_s": time.monotonic() - started,
+        "killed": killed, "left_running": leftover,
+    }
+    summary_path.write_text(json.dumps(summary, indent=2))
+    if failure is not None:
+        raise RuntimeError(failure)
+    return summary
+
+
+def _supervise(children: list[Child], supervisor: Child) -> str | None:
+    """Wait for the supervisor to end; any child ending badly first is the run's failure."""
+    while True:
+        code = supervisor.process.poll()
+        if code is not None:
+            return None if code == 0 else f"supervisor exited with {code}: {supervisor.tail()}"
+        for child in children:
+            if child is not supervisor and child.process.poll() not in (None, 0):
+                return f"{child.name} exited with {child.process.returncode}: {child.tail()}"
+        time.sleep(0.05)
+
+
+def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor_parameters):
+    """The whole team and the supervisor as nodes of one process on one executor.
+
+    Returns the finished SupervisorNode (its report and trajectories); raises TimeoutError when
+    the run does not end within ``timeout`` seconds. Uses a private rclpy context.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from .agent import AgentNode, run_nodes
+    from .protocol import experiment_overrides
+    from .supervisor import SupervisorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+    try:
+        overrides = experiment_overrides(config)
+        extra = [Parameter(name, value=value) for name, value in supervisor_parameters.items()]
+        supervisor = SupervisorNode(context=context, parameter_overrides=overrides + extra)
+        nodes.append(supervisor)
+        nodes.extend(AgentNode(i, context=context, parameter_overrides=overrides) for i in range(config.agents))
+        deadline = time.monotonic() + timeout
+        run_nodes(nodes, context, lambda: supervisor.done or time.monotonic() > deadline)
+        if not supervisor.done:
+            raise TimeoutError(f"in-process run did not finish within {timeout} s (at sample {supervisor.k})")
+        return supervisor
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

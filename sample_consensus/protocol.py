@@ -1,0 +1,218 @@
+"""Topics, QoS and the mapping between core values and standard ROS 2 messages.
+
+No custom messages can be built here, so every topic uses a standard type a plain ROS 2 install
+can echo. Instants travel as whole nanoseconds, so h_k = t_{k+1} - t_k is exact on both sides.
+
+=========================  =================================  =========================  ==========
+topic                      type                               QoS                        publisher
+=========================  =================================  =========================  ==========
+consensus/sample           std_msgs/UInt64MultiArray          reliable, volatile, all    supervisor
+                           [k, t_k ns, topology stamp ns]
+consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transient, 8     supervisor
+                           stamp: t at which it takes effect
+consensus/states           sensor_msgs/JointState             reliable, volatile, all    agents
+                           stamp t_k, frame agent_<i>, one
+                           joint per axis: p, v, held input
+consensus/agent_status     diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
+consensus/run_status       diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
+=========================  =================================  =========================  ==========
+
+Why these QoS: every sample, state and topology must arrive (a lost one would stall the lockstep
+or change the result), so all are reliable and the per-sample streams keep all history (several
+agents' states of one sample share one reader's history). Topologies and status are transient-
+local so a late subscriber (a recorder, an inspector) sees the ones in force.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
+
+from .config import KEYS, ExperimentConfig, from_mapping
+from .dynamics import NANOSECONDS_PER_SECOND
+from .errors import InputError
+
+SAMPLE_TOPIC = "consensus/sample"
+TOPOLOGY_TOPIC = "consensus/topology"
+STATES_TOPIC = "consensus/states"
+AGENT_STATUS_TOPIC = "consensus/agent_status"
+RUN_STATUS_TOPIC = "consensus/run_status"
+
+AXES = ("x", "y", "z")
+SAMPLE_FIELDS = "k,stamp_ns,topology_stamp_ns"
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=8, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Readers of a latched topic with many writers keep every writer's last message.
+LATCHED_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def agent_name(index: int) -> str:
+    return f"agent_{index}"
+
+
+def stamp(nanoseconds: int) -> Time:
+    seconds, rest = divmod(int(nanoseconds), NANOSECONDS_PER_SECOND)
+    return Time(sec=seconds, nanosec=rest)
+
+
+def nanoseconds(time: Time) -> int:
+    return time.sec * NANOSECONDS_PER_SECOND + time.nanosec
+
+
+# --- sample -----------------------------------------------------------------------------------
+
+def sample_message(k: int, stamp_ns: int, topology_stamp_ns: int) -> UInt64MultiArray:
+    msg = UInt64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=SAMPLE_FIELDS, size=3, stride=3)]
+    msg.data = [int(k), int(stamp_ns), int(topology_stamp_ns)]
+    return msg
+
+
+def decode_sample(msg: UInt64MultiArray) -> tuple[int, int, int]:
+    if len(msg.data) != 3:
+        raise InputError(f"sample: expected [{SAMPLE_FIELDS}], got {len(msg.data)} values")
+    k, stamp_ns, topology_stamp_ns = (int(v) for v in msg.data)
+    if topology_stamp_ns > stamp_ns:
+        raise InputError(f"sample {k}: topology stamp {topology_stamp_ns} is later than the sample {stamp_ns}")
+    return k, stamp_ns, topology_stamp_ns
+
+
+# --- topology ---------------------------------------------------------------------------------
+
+def topology_message(weights: np.ndarray, effective_ns: int) -> Image:
+    """The adjacency matrix as a one-channel float64 image: row i is agent i's weights."""
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    msg = Image()
+    msg.header.stamp = stamp(effective_ns)
+    msg.header.frame_id = "topology"
+    msg.height, msg.width = w.shape
+    msg.encoding = "64FC1"
+    msg.is_bigendian = int(sys.byteorder == "big")
+    msg.step = 8 * w.shape[1]
+    msg.data = w.tobytes()
+    return msg
+
+
+def decode_topology(msg: Image, agents: int) -> tuple[int, np.ndarray]:
+    if msg.encoding != "64FC1" or msg.height != agents or msg.width != agents or msg.step != 8 * agents:
+        raise InputError(
+            f"topology: expected a {agents}x{agents} 64FC1 image, got {msg.height}x{msg.width} {msg.encoding!r}"
+        )
+    data = bytes(msg.data)
+    if len(data) != 8 * agents * agents:
+        raise InputError(f"topology: {len(data)} bytes of data for {agents}x{agents} float64")
+    dtype = ">f8" if msg.is_bigendian else "<f8"
+    return nanoseconds(msg.header.stamp), np.frombuffer(data, dtype=dtype).reshape(agents, agents).astype(float)
+
+
+# --- agent state ------------------------------------------------------------------------------
+
+def state_message(index: int, stamp_ns: int, position, velocity, held_input) -> JointState:
+    """Agent ``index``'s sample at t_k; effort is the acceleration held over [t_{k-1}, t_k)."""
+    msg = JointState()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.header.frame_id = agent_name(index)
+    msg.name = list(AXES[: len(position)])
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in held_input]
+    return msg
+
+
+def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """(agent index, stamp ns, position, velocity), or InputError saying what is wrong."""
+    frame = msg.header.frame_id
+    prefix = agent_name(0)[:-1]
+    if not frame.startswith(prefix) or not frame[len(prefix):].isdigit():
+        raise InputError(f"state: frame_id {frame!r} is not an agent name")
+    index = int(frame[len(prefix):])
+    if index >= agents:
+        raise InputError(f"state: unknown agent {frame!r} in a team of {agents}")
+    if len(msg.position) != dimensions or len(msg.velocity) != dimensions:
+        raise InputError(f"state from {frame}: {len(msg.position)} axes, expected {dimensions}")
+    position = np.array(msg.position, dtype=float)
+    velocity = np.array(msg.velocity, dtype=float)
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+        raise InputError(f"state from {frame}: position and velocity must be finite")
+    return index, nanoseconds(msg.header.stamp), position, velocity
+
+
+# --- status -----------------------------------------------------------------------------------
+
+def status_message(name: str, message: str, level: bytes = DiagnosticStatus.OK, **values) -> DiagnosticStatus:
+    msg = DiagnosticStatus()
+    msg.level = level
+    msg.name = name
+    msg.hardware_id = name
+    msg.message = message
+    msg.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+    return msg
+
+
+def status_values(msg: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+# --- parameters -------------------------------------------------------------------------------
+
+def experiment_overrides(config: ExperimentConfig) -> list[Parameter]:
+    """The config as node parameter overrides (what --params-file would give), for in-process use."""
+    return [Parameter(key, value=value) for key, value in config.parameters().items()
+            if not (isinstance(value, list) and not value)]
+
+
+def declare_experiment(node: Node) -> ExperimentConfig:
+    """Declare the experiment parameters on ``node`` and validate their values into a config.
+
+    Types are checked by the core's validator, not by rclpy, so that `hmax: 3` in a file is 3 s
+    and a wrong value is reported the same way as on the command line.
+    """
+    values = {}
+    for key in KEYS:
+        value = node.declare_parameter(key, descriptor=ParameterDescriptor(dynamic_typing=True)).value
+        if value is not None:
+            values[key] = list(value) if key == "gain" else value
+    if values.get("topology_file"):
+        values["topology_file"] = str(resolve_shared_file(values["topology_file"]))
+    return from_mapping(values)
+
+
+def declare_checked(node: Node, name: str, default, kind: type, minimum: float | None = None):
+    """A node parameter of one kind; an int where a float is wanted is accepted, as in the core."""
+    value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or (kind is float and not np.isfinite(value)):
+        raise InputError(f"{name}: must be a finite {kind.__name__} (got {value!r})")
+    if minimum is not None and value < minimum:
+        raise InputError(f"{name}: must be >= {minimum} (got {value})")
+    return value
+
+
+def resolve_shared_file(path: str) -> Path:
+    """An absolute path, a path relative to the working folder, or a file in the package's config/."""
+    candidate = Path(path)
+    if candidate.is_absolute() or candidate.exists():
+        return candidate.resolve()
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        shared = Path(get_package_share_directory("sample_consensus")) / "config" / path
+    except (ImportError, LookupError, ValueError):  # not installed in an ament prefix
+        return candidate
+    return shared if shared.exists() else candidate

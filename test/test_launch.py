@@ -1,0 +1,87 @@
+"""The launcher: separate processes, the same numbers as in-process, nothing left running."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sample_consensus.config import from_mapping
+from sample_consensus.design import controller
+from sample_consensus.launch import RunOptions, run, run_in_process
+from sample_consensus.simulate import simulate
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs whose command line contains ``text`` (each child's names the run's params file)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if text in cmdline and int(entry.name) != os.getpid():
+                found.append(int(entry.name))
+    return found
+
+
+def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
+    config = from_mapping(dict(agents=5, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=3, steps=60, seed=21))
+    summary = run(config, RunOptions(out=tmp_path, agents_per_process=2, start_timeout=60))
+    assert summary["outcome"] == "finished" and summary["samples"] == 61
+    assert summary["launcher"]["processes"] == 4  # supervisor + agents {0,1}, {2,3}, {4}
+    assert summary["launcher"]["left_running"] == [] and summary["launcher"]["killed"] == []
+    assert summary["lyapunov_decreased_every_sample"] is True
+    assert processes_mentioning(str(tmp_path)) == []
+
+    distributed = np.load(tmp_path / "trajectories.npz")
+    in_process = run_in_process(config, timeout=60).trajectories()
+    for key in ("h", "position", "velocity", "weights", "topology_index"):
+        np.testing.assert_array_equal(distributed[key], in_process[key])  # bit for bit
+    gain, transform = controller(config.region)
+    expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+    np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+
+
+def test_ctrl_c_ends_every_child(tmp_path):
+    out = tmp_path / "run"
+    config = Path(__file__).resolve().parents[1] / "config" / "example1.yaml"
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--paced", "--time-scale", "0.05",
+         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(processes_mentioning(str(out))) < 8:
+            time.sleep(0.1)
+        assert len(processes_mentioning(str(out))) >= 7, "supervisor and six agents never all started"
+        time.sleep(1.0)
+        launcher.send_signal(signal.SIGINT)
+        _, stderr = launcher.communicate(timeout=60)
+        assert launcher.returncode == 130, stderr.decode()
+        assert processes_mentioning(str(out)) == []
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait(10)
+        for pid in processes_mentioning(str(out)):
+            os.kill(pid, signal.SIGKILL)
+
+
+def test_run_command_writes_summary_and_trajectories(tmp_path):
+    config = Path(__file__).resolve().parents[1] / "config" / "example1.yaml"
+    out = subprocess.run([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--steps", "40",
+                          "--seed", "9", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("final_disagreement", "samples", "wall_time_s", "samples_per_second", "K", "seed"):
+        assert key in summary
+    assert summary["seed"] == 9 and summary["samples"] == 41
+    data = np.load(tmp_path / "trajectories.npz")
+    assert data["position"].shape == (1, 41, 6, 1) and data["h"].shape == (1, 40)

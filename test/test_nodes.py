@@ -1,0 +1,125 @@
+"""Agent and supervisor nodes in one process, on one executor, each test with its own context."""
+
+import random
+
+import numpy as np
+import pytest
+import rclpy
+
+from sample_consensus import protocol
+from sample_consensus.agent import AgentNode
+from sample_consensus.config import from_mapping
+from sample_consensus.design import controller
+from sample_consensus.launch import run_in_process
+from sample_consensus.schedule import draw_schedule, initial_state
+from sample_consensus.simulate import simulate
+
+
+def reference(config):
+    gain, transform = controller(config.region)
+    return simulate(config, gain, transform, runs=1, save_trajectories=True)
+
+
+def assert_matches_simulator(supervisor, config):
+    expected = reference(config)
+    got = supervisor.trajectories()
+    assert got["position"].shape == expected.position.shape
+    np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(got["h"], expected.h)
+    np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
+
+
+def test_two_agents_exchange_one_sample():
+    config = from_mapping(dict(agents=2, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=4.0,
+                               switch_every=1, steps=1, seed=3))
+    supervisor = run_in_process(config, timeout=30)
+    assert supervisor.report["outcome"] == "finished" and supervisor.report["samples"] == 2
+    # By hand: u_i = K w (x_j - x_i) at t_0, then one exact step of h_0.
+    gain, _ = controller(config.region)
+    schedule = draw_schedule(config)
+    w = schedule.weights[0][0, 1]
+    p, v = initial_state(config)
+    h = schedule.h_ns[0] * 1e-9
+    for i, j in ((0, 1), (1, 0)):
+        u = w * (gain[0] * (p[j, 0] - p[i, 0]) + gain[1] * (v[j, 0] - v[i, 0]))
+        assert supervisor.position[1, i, 0] == pytest.approx(p[i, 0] + h * v[i, 0] + h * h / 2 * u, rel=1e-12)
+        assert supervisor.velocity[1, i, 0] == pytest.approx(v[i, 0] + h * u, rel=1e-12)
+
+
+def test_five_agents_match_the_reference_simulator():
+    config = from_mapping(dict(agents=5, dimensions=3, hmax=2.0, lambda_min=0.4, lambda_max=9.0,
+                               switch_every=7, steps=120, seed=11))
+    supervisor = run_in_process(config, timeout=60)
+    assert supervisor.report["outcome"] == "finished"
+    assert_matches_simulator(supervisor, config)
+    v = supervisor.trajectories()["lyapunov"][0]
+    assert np.all(np.diff(v) < 0)
+
+
+def test_topology_switching_at_every_sample_is_applied_at_that_sample():
+    config = from_mapping(dict(agents=6, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=10.0,
+                               switch_every=1, steps=80, seed=5))
+    supervisor = run_in_process(config, timeout=60)
+    assert_matches_simulator(supervisor, config)
+    assert supervisor.report["dropped_messages"] == {}
+
+
+def test_run_ends_early_below_the_tolerance():
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=1.0, lambda_max=6.0,
+                               switch_every=10, steps=5000, seed=2, tolerance=1e-2))
+    supervisor = run_in_process(config, timeout=60)
+    report = supervisor.report
+    assert report["outcome"] == "finished" and report["samples"] < 5001
+    assert report["final_disagreement"] < 1e-2
+    assert supervisor.disagreement[-2] >= 1e-2  # and not one sample later than needed
+
+
+# --- message order: an agent's callbacks driven directly, in every order ----------------------
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_agent_result_does_not_depend_on_message_order(context, seed):
+    """Samples, topologies and neighbour states of 4 samples, switching every sample, shuffled.
+
+    Only the samples keep their order (one reliable publisher: DDS keeps it); topologies and
+    states arrive in any order relative to them and to each other.
+    """
+    config = from_mapping(dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=6.0,
+                               switch_every=1, steps=3, seed=seed))
+    expected = reference(config)
+    position, velocity = expected.position[0], expected.velocity[0]
+    schedule = draw_schedule(config)
+    stamps = [int(s) for s in schedule.stamps_ns]
+    samples = [protocol.sample_message(k, stamps[k], stamps[min(k, 2)]) for k in range(4)]
+    others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k]) for k in range(3)]
+    others += [protocol.state_message(j, stamps[k], position[k, j], velocity[k, j], [0.0])
+               for k in range(4) for j in range(1, 4)]
+    rng = random.Random(seed)
+    rng.shuffle(others)
+    slots = set(rng.sample(range(len(samples) + len(others)), len(samples)))
+    queue_s, queue_o = iter(samples), iter(others)
+    order = [next(queue_s) if slot in slots else next(queue_o) for slot in range(len(samples) + len(others))]
+
+    agent = AgentNode(0, context=context, parameter_overrides=protocol.experiment_overrides(config))
+    published = []
+    agent.state_publisher.publish = published.append
+    handlers = {"UInt64MultiArray": agent._on_sample, "Image": agent._on_topology, "JointState": agent._on_state}
+    try:
+        for msg in order:
+            handlers[type(msg).__name__](msg)
+        assert [protocol.nanoseconds(m.header.stamp) for m in published] == stamps
+        np.testing.assert_allclose([m.position[0] for m in published], position[:, 0, 0], rtol=1e-12)
+        np.testing.assert_allclose([m.velocity[0] for m in published], velocity[:, 0, 0], rtol=1e-12)
+        assert agent.dropped == {}
+    finally:
+        agent.destroy_node()
