@@ -35,16 +35,19 @@ MAX_BUFFERED_INSTANTS = 8
 
 
 class AgentNode(Node):
-    """Agent ``agent_id`` of a team configured by the experiment parameters."""
+    """Agent ``agent_id``: its state, its held input, its publishers and the sampled law.
 
-    def __init__(self, agent_id: int, *, context=None, parameter_overrides=(), supervisor_timeout: float = 5.0):
+    Its messages come through the AgentHost of its process, which subscribes once for all the
+    agents it hosts (a process of ten agents then converts each message once, not ten times).
+    """
+
+    def __init__(self, agent_id: int, *, context=None, parameter_overrides=()):
         overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
         super().__init__(protocol.agent_name(agent_id), context=context, parameter_overrides=overrides)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
             raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
-        self.supervisor_timeout = supervisor_timeout
         self.gain, _ = controller(self.config.region, self.config.gain)
         position, velocity = initial_state(self.config)
         self.position = position[self.agent_id].copy()
@@ -54,106 +57,54 @@ class AgentNode(Node):
 
         self.pending_samples: deque[tuple[int, int, int]] = deque()
         self.current: tuple[int, int, int] | None = None     # sample waiting for its neighbours
-        self.laplacian_rows: dict[int, np.ndarray] = {}      # topology stamp -> own Laplacian row
+        self.laplacian_rows: dict[int, tuple] = {}           # topology stamp -> (own row, neighbours)
         self.refused_topologies: set[int] = set()
-        self.neighbour_states: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self.neighbour_states: dict[int, dict[int, tuple]] = {}
         self.dropped: dict[str, int] = {}
         self.finished = False
         self.failure: str | None = None
-        self.ready = False
-        self._supervisor_missing_since: float | None = None
 
         self.state_publisher = self.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
         self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
-        self.sample_subscription = self.create_subscription(
-            UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_QOS)
-        self.topology_subscription = self.create_subscription(
-            Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_QOS)
-        self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_QOS)
-        self.run_subscription = self.create_subscription(
-            DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
-        self._publish_status("waiting for discovery")
-        self.watch_timer = self.create_timer(0.02, self._watch)
+        self.publish_status("waiting for discovery")
 
-    # --- discovery and supervision ------------------------------------------------------------
-
-    def _watch(self) -> None:
-        """Say ready once every endpoint is matched; afterwards, notice a vanished supervisor."""
-        n = self.config.agents
-        if not self.ready:
-            if (self.state_publisher.get_subscription_count() >= n + 1
-                    and self.state_subscription.get_publisher_count() >= n
-                    and self.sample_subscription.get_publisher_count() >= 1
-                    and self.topology_subscription.get_publisher_count() >= 1
-                    and self.run_subscription.get_publisher_count() >= 1):
-                self.ready = True
-                self._publish_status("ready")
-            return
-        if self.sample_subscription.get_publisher_count() == 0 and not self.finished:
-            now = time.monotonic()
-            self._supervisor_missing_since = self._supervisor_missing_since or now
-            if now - self._supervisor_missing_since > self.supervisor_timeout:
-                self.held_input[:] = 0.0
-                self._fail(f"supervisor lost for {self.supervisor_timeout:.1f} s; holding zero input")
-        else:
-            self._supervisor_missing_since = None
-
-    def _publish_status(self, message: str, level=DiagnosticStatus.OK) -> None:
+    def publish_status(self, message: str, level=DiagnosticStatus.OK, **values) -> None:
         dropped = ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
         self.status_publisher.publish(protocol.status_message(
-            self.get_name(), message, level, agent_id=self.agent_id, dropped=dropped))
+            self.get_name(), message, level, agent_id=self.agent_id, dropped=dropped, **values))
 
-    def _fail(self, reason: str) -> None:
+    def fail(self, reason: str) -> None:
         self.failure = reason
         self.finished = True
         self.get_logger().error(reason)
-        self._publish_status(reason, DiagnosticStatus.ERROR)
+        self.publish_status(reason, DiagnosticStatus.ERROR)
 
-    def _drop(self, cause: str, detail: str) -> None:
-        count = self.dropped.get(cause, 0) + 1
-        self.dropped[cause] = count
+    def drop(self, cause: str, detail: str) -> None:
+        self.dropped[cause] = self.dropped.get(cause, 0) + 1
         self.get_logger().warning(f"dropped a message ({cause}): {detail}", throttle_duration_sec=1.0)
 
-    # --- callbacks ----------------------------------------------------------------------------
+    # --- inputs, already decoded by the host ----------------------------------------------------
 
-    def _on_run_status(self, msg: DiagnosticStatus) -> None:
-        if msg.message in ("finished", "aborted"):
-            self.finished = True
-            self._publish_status("finished")
-
-    def _on_sample(self, msg: UInt64MultiArray) -> None:
-        try:
-            sample = protocol.decode_sample(msg)
-        except InputError as error:
-            self._drop("malformed sample", str(error))
-            return
+    def take_sample(self, sample: tuple[int, int, int]) -> None:
         self.pending_samples.append(sample)
         self._advance()
 
-    def _on_topology(self, msg: Image) -> None:
-        try:
-            effective_ns, weights = protocol.decode_topology(msg, self.config.agents)
-            validate_topology(weights, self.config.region, f"topology from t={effective_ns} ns")
-        except InputError as error:
-            self.refused_topologies.add(protocol.nanoseconds(msg.header.stamp))
-            self.get_logger().error(f"refused a topology outside the certified region: {error}")
+    def take_topology(self, effective_ns: int, weights: np.ndarray | None, error: str = "") -> None:
+        """A validated topology, or (weights None) one refused for leaving the certified region."""
+        if weights is None:
+            self.refused_topologies.add(effective_ns)
             self.dropped["refused topology"] = self.dropped.get("refused topology", 0) + 1
-            self._advance()
-            return
-        self.laplacian_rows[effective_ns] = laplacian(weights)[self.agent_id]
+            self.get_logger().error(f"refused a topology outside the certified region: {error}")
+        else:
+            row = laplacian(weights)[self.agent_id]
+            self.laplacian_rows[effective_ns] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
         self._advance()
 
-    def _on_state(self, msg: JointState) -> None:
-        try:
-            index, stamp_ns, position, velocity = protocol.decode_state(msg, self.config.agents, self.config.dimensions)
-        except InputError as error:
-            self._drop("malformed state", str(error))
-            return
+    def take_state(self, index: int, stamp_ns: int, position: list, velocity: list, frame: str) -> None:
         if index == self.agent_id:
-            if stamp_ns != self.last_stamp_ns or not (np.array_equal(position, self.position)
-                                                      and np.array_equal(velocity, self.velocity)):
-                self._drop("impostor", f"a state claiming to be {msg.header.frame_id} at t={stamp_ns} ns")
+            if stamp_ns != self.last_stamp_ns or not (position == self.position.tolist()
+                                                      and velocity == self.velocity.tolist()):
+                self.drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
             return  # our own sample, echoed back by the shared topic
         if self.last_stamp_ns is not None and (stamp_ns < self.last_stamp_ns or (
                 stamp_ns == self.last_stamp_ns and self.current is None)):
@@ -161,19 +112,20 @@ class AgentNode(Node):
         states = self.neighbour_states.get(stamp_ns)
         if states is None:
             if len(self.neighbour_states) >= MAX_BUFFERED_INSTANTS:
-                self._drop("unexpected stamp", f"{msg.header.frame_id} at t={stamp_ns} ns")
+                self.drop("unexpected stamp", f"{frame} at t={stamp_ns} ns")
                 return
             states = self.neighbour_states[stamp_ns] = {}
         if index in states:
-            self._drop("duplicate state", f"{msg.header.frame_id} at t={stamp_ns} ns")
+            self.drop("duplicate state", f"{frame} at t={stamp_ns} ns")
             return
         states[index] = (position, velocity)
         self._advance()
 
     # --- the sampled law ------------------------------------------------------------------------
 
-    def _row_in_force(self, topology_stamp_ns: int) -> np.ndarray | None:
-        """The Laplacian row the sample names; for a refused one, the last valid row before it."""
+    def _row_in_force(self, topology_stamp_ns: int):
+        """(Laplacian row, neighbours incl. self) the sample names; for a refused topology, the
+        last valid one before it."""
         if topology_stamp_ns in self.laplacian_rows:
             return self.laplacian_rows[topology_stamp_ns]
         if topology_stamp_ns in self.refused_topologies:
@@ -191,7 +143,7 @@ class AgentNode(Node):
                 k, stamp_ns, topology_ns = self.pending_samples.popleft()
                 if self.last_stamp_ns is not None:
                     if stamp_ns <= self.last_stamp_ns:
-                        self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
+                        self.drop("stale sample", f"sample {k} at t={stamp_ns} ns")
                         continue
                     h = seconds(stamp_ns - self.last_stamp_ns)
                     self.position, self.velocity = step_double_integrator(
@@ -201,24 +153,131 @@ class AgentNode(Node):
                     self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
                 self.current = (k, stamp_ns, topology_ns)
             k, stamp_ns, topology_ns = self.current
-            row = self._row_in_force(topology_ns)
-            if row is None:
+            in_force = self._row_in_force(topology_ns)
+            if in_force is None:
                 return
+            row, neighbours = in_force
             states = self.neighbour_states.setdefault(stamp_ns, {})
             states[self.agent_id] = (self.position, self.velocity)
-            neighbours = np.flatnonzero(row)
             if not all(j in states for j in neighbours):
                 return
             position = np.zeros((self.config.agents, self.config.dimensions))
             velocity = np.zeros_like(position)
             for j in neighbours:
                 position[j], velocity[j] = states[j]
-            self.held_input = consensus_input(self.gain, row[None, :], position, velocity)[0]
+            self.held_input = consensus_input(self.gain, row, position, velocity)[0]
             self.current = None
             for old in [s for s in self.neighbour_states if s <= stamp_ns]:
                 del self.neighbour_states[old]
             for old in [s for s in self.laplacian_rows if s < topology_ns]:
                 del self.laplacian_rows[old]
+
+
+class AgentHost(Node):
+    """The subscriptions of one process's agents: each message is decoded and checked once.
+
+    Before the start it reports, for each agent, that its host's readers have matched every
+    publisher they need and how many readers its own state publisher has matched; the supervisor
+    starts once every match exists on both sides (a reliable volatile writer sends nothing to a
+    reader it has not matched yet). After the start it watches the supervisor: gone for
+    ``supervisor_timeout`` seconds, every agent holds zero input, reports it and stops.
+    """
+
+    def __init__(self, agents: list[AgentNode], *, context=None, supervisor_timeout: float = 5.0):
+        super().__init__(f"agent_host_{agents[0].agent_id}", context=context)
+        self.agents = agents
+        self.config = agents[0].config
+        self.supervisor_timeout = supervisor_timeout
+        self.started = False
+        self._reported: dict[int, int] = {}
+        self._supervisor_missing_since: float | None = None
+        self.sample_subscription = self.create_subscription(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS)
+        self.topology_subscription = self.create_subscription(
+            Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_READER_QOS)
+        self.state_subscription = self.create_subscription(
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS)
+        self.run_subscription = self.create_subscription(
+            DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
+        self.watch_timer = self.create_timer(0.02, self._watch)
+
+    @property
+    def done(self) -> bool:
+        return all(agent.finished for agent in self.agents)
+
+    def _watch(self) -> None:
+        if not self.started:
+            self._report_matches()
+            return
+        if self.sample_subscription.get_publisher_count() == 0 and not self.done:
+            now = time.monotonic()
+            self._supervisor_missing_since = self._supervisor_missing_since or now
+            if now - self._supervisor_missing_since > self.supervisor_timeout:
+                for agent in self.agents:
+                    agent.held_input[:] = 0.0
+                    agent.fail(f"supervisor lost for {self.supervisor_timeout:.1f} s; holding zero input")
+        else:
+            self._supervisor_missing_since = None
+
+    def _report_matches(self) -> None:
+        """Say 'ready' once the readers are matched, and again whenever a writer's count changes."""
+        if not (self.state_subscription.get_publisher_count() >= self.config.agents
+                and self.sample_subscription.get_publisher_count() >= 1
+                and self.topology_subscription.get_publisher_count() >= 1
+                and self.run_subscription.get_publisher_count() >= 1):
+            return
+        for agent in self.agents:
+            readers = agent.state_publisher.get_subscription_count()
+            if self._reported.get(agent.agent_id) != readers:
+                self._reported[agent.agent_id] = readers
+                agent.publish_status("ready", host=self.get_name(), state_readers=readers)
+
+    def _drop_all(self, cause: str, detail: str) -> None:
+        for agent in self.agents:
+            agent.drop(cause, detail)
+
+    def _on_run_status(self, msg: DiagnosticStatus) -> None:
+        if msg.message in ("finished", "aborted"):
+            for agent in self.agents:
+                agent.finished = True
+                agent.publish_status("finished")
+
+    def _on_sample(self, msg: UInt64MultiArray) -> None:
+        try:
+            sample = protocol.decode_sample(msg)
+        except InputError as error:
+            self._drop_all("malformed sample", str(error))
+            return
+        self.started = True
+        for agent in self.agents:
+            agent.take_sample(sample)
+
+    def _on_topology(self, msg: Image) -> None:
+        effective_ns = protocol.nanoseconds(msg.header.stamp)
+        try:
+            effective_ns, weights = protocol.decode_topology(msg, self.config.agents)
+            validate_topology(weights, self.config.region, f"topology from t={effective_ns} ns")
+        except InputError as error:
+            for agent in self.agents:
+                agent.take_topology(effective_ns, None, str(error))
+            return
+        for agent in self.agents:
+            agent.take_topology(effective_ns, weights)
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            index, stamp_ns, position, velocity = protocol.decode_state(msg, self.config.agents, self.config.dimensions)
+        except InputError as error:
+            self._drop_all("malformed state", str(error))
+            return
+        for agent in self.agents:
+            agent.take_state(index, stamp_ns, position, velocity, msg.header.frame_id)
+
+
+def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:
+    """The agent nodes of ``ids`` and the host that feeds them, in one context."""
+    agents = [AgentNode(agent_id, context=context, parameter_overrides=parameter_overrides) for agent_id in ids]
+    return AgentHost(agents, context=context), agents
 
 
 def run_nodes(nodes, context, done) -> None:
@@ -229,12 +288,15 @@ def run_nodes(nodes, context, done) -> None:
     """
     from rclpy.experimental import EventsExecutor
 
+    from rclpy.task import Future
+
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
+    never = Future()  # events are handled inside the executor; done() is checked every slice
     try:
         while context.ok() and not done():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
     finally:
         executor.shutdown()
 
@@ -278,9 +340,10 @@ def main(argv=None) -> int:
     nodes = []
     try:
         ids = _parse_ids(args.ids) if args.ids else [_agent_id_parameter(context)]
-        nodes.extend(AgentNode(agent_id, context=context) for agent_id in ids)
-        run_nodes(nodes, context, lambda: all(node.finished for node in nodes))
-        failures = [f"{node.get_name()}: {node.failure}" for node in nodes if node.failure]
+        host, agents = host_agents(ids, context)
+        nodes = [host, *agents]
+        run_nodes(nodes, context, lambda: host.done)
+        failures = [f"{agent.get_name()}: {agent.failure}" for agent in agents if agent.failure]
         for failure in failures:
             print(f"agent: {failure}", file=sys.stderr)
         return 1 if failures else 0

@@ -64,7 +64,7 @@ def child_environment(options: RunOptions, domain_id: int) -> dict:
     env = {**os.environ, **options.extra_env}
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
-    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(discovery_profile()))
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile()))  # Fast DDS 2.x
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -206,7 +206,7 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor
     import rclpy
     from rclpy.parameter import Parameter
 
-    from .agent import AgentNode, run_nodes
+    from .agent import host_agents, run_nodes
     from .protocol import experiment_overrides
     from .supervisor import SupervisorNode
 
@@ -218,7 +218,8 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor
         extra = [Parameter(name, value=value) for name, value in supervisor_parameters.items()]
         supervisor = SupervisorNode(context=context, parameter_overrides=overrides + extra)
         nodes.append(supervisor)
-        nodes.extend(AgentNode(i, context=context, parameter_overrides=overrides) for i in range(config.agents))
+        host, agents = host_agents(range(config.agents), context, overrides)
+        nodes.extend([host, *agents])
         deadline = time.monotonic() + timeout
         run_nodes(nodes, context, lambda: supervisor.done or time.monotonic() > deadline)
         if not supervisor.done:

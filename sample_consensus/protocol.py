@@ -6,11 +6,11 @@ can echo. Instants travel as whole nanoseconds, so h_k = t_{k+1} - t_k is exact 
 =========================  =================================  =========================  ==========
 topic                      type                               QoS                        publisher
 =========================  =================================  =========================  ==========
-consensus/sample           std_msgs/UInt64MultiArray          reliable, volatile, all    supervisor
+consensus/sample           std_msgs/UInt64MultiArray          reliable, volatile, 64     supervisor
                            [k, t_k ns, topology stamp ns]
-consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transient, 8     supervisor
+consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transient, 64    supervisor
                            stamp: t at which it takes effect
-consensus/states           sensor_msgs/JointState             reliable, volatile, all    agents
+consensus/states           sensor_msgs/JointState             reliable, volatile, 64     agents
                            stamp t_k, frame agent_<i>, one
                            joint per axis: p, v, held input
 consensus/agent_status     diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
@@ -18,13 +18,14 @@ consensus/run_status       diagnostic_msgs/DiagnosticStatus   reliable, transien
 =========================  =================================  =========================  ==========
 
 Why these QoS: every sample, state and topology must arrive (a lost one would stall the lockstep
-or change the result), so all are reliable and the per-sample streams keep all history (several
-agents' states of one sample share one reader's history). Topologies and status are transient-
-local so a late subscriber (a recorder, an inspector) sees the ones in force.
+or change the result), so all are reliable, and no sample is written before every reader is
+matched; readers keep all history, since one reader takes the states of all N agents of a sample;
+topologies and status are transient-local so that a late subscriber sees the ones in force.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -51,10 +52,20 @@ RUN_STATUS_TOPIC = "consensus/run_status"
 AXES = ("x", "y", "z")
 SAMPLE_FIELDS = "k,stamp_ns,topology_stamp_ns"
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+#: Samples and states: reliable and volatile, 64 messages kept per writer (the lockstep keeps
+#: every reader within a couple of samples of every writer, so none is overwritten undelivered).
+#: Volatile because transient-local cost about 30% of the distributed rate here; the start is
+#: gated on discovery instead, on both sides of every match (see AgentHost and SupervisorNode).
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=8, reliability=ReliabilityPolicy.RELIABLE,
+#: Their readers keep everything: one reader takes the states of all N agents of a sample.
+STREAM_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+#: Topologies are rare and a late subscriber wants the one in force: transient-local.
+TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPOLOGY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Readers of a latched topic with many writers keep every writer's last message.
@@ -135,22 +146,27 @@ def state_message(index: int, stamp_ns: int, position, velocity, held_input) -> 
     return msg
 
 
-def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, int, np.ndarray, np.ndarray]:
-    """(agent index, stamp ns, position, velocity), or InputError saying what is wrong."""
+def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, int, list, list]:
+    """(agent index, stamp ns, position, velocity), or InputError saying what is wrong.
+
+    Runs for every state every agent receives, so it checks with plain floats, not numpy.
+    """
     frame = msg.header.frame_id
-    prefix = agent_name(0)[:-1]
-    if not frame.startswith(prefix) or not frame[len(prefix):].isdigit():
+    if not frame.startswith(_AGENT_PREFIX) or not frame[len(_AGENT_PREFIX):].isdigit():
         raise InputError(f"state: frame_id {frame!r} is not an agent name")
-    index = int(frame[len(prefix):])
+    index = int(frame[len(_AGENT_PREFIX):])
     if index >= agents:
         raise InputError(f"state: unknown agent {frame!r} in a team of {agents}")
-    if len(msg.position) != dimensions or len(msg.velocity) != dimensions:
-        raise InputError(f"state from {frame}: {len(msg.position)} axes, expected {dimensions}")
-    position = np.array(msg.position, dtype=float)
-    velocity = np.array(msg.velocity, dtype=float)
-    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+    position, velocity = list(msg.position), list(msg.velocity)
+    if len(position) != dimensions or len(velocity) != dimensions:
+        raise InputError(f"state from {frame}: {len(position)} axes, expected {dimensions}")
+    if not all(map(math.isfinite, position + velocity)):
         raise InputError(f"state from {frame}: position and velocity must be finite")
-    return index, nanoseconds(msg.header.stamp), position, velocity
+    stamp_ns = msg.header.stamp.sec * NANOSECONDS_PER_SECOND + msg.header.stamp.nanosec
+    return index, stamp_ns, position, velocity
+
+
+_AGENT_PREFIX = agent_name(0)[:-1]
 
 
 # --- status -----------------------------------------------------------------------------------

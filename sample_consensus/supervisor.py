@@ -2,8 +2,8 @@
 
 The schedule comes from the core's ``draw_schedule`` (the simulator's own), every topology is
 validated against the certified region before it is published, and sample 0 goes out only once
-every agent has said it is ready (all its endpoints matched) and the supervisor's own endpoints
-are matched: discovery, not sleeping. Sample k+1 is published when all N states stamped t_k are
+every agent has said it is ready (its subscriptions matched every publisher it needs) and the
+supervisor's state subscription has matched every agent: discovery, not sleeping. Sample k+1 is published when all N states stamped t_k are
 in (lockstep), and in paced mode also not before h_k * time_scale of wall time has passed.
 """
 
@@ -56,7 +56,7 @@ class SupervisorNode(Node):
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
         self.received = np.zeros(steps + 1, dtype=int)
-        self.ready_agents: set[str] = set()
+        self.ready_agents: dict[str, dict[str, str]] = {}   # agent -> its latest 'ready' values
         self.dropped: dict[str, int] = {}
         self.k = -1                          # last sample published
         self.topology_stamp_ns = 0
@@ -71,7 +71,7 @@ class SupervisorNode(Node):
         self.topology_publisher = self.create_publisher(Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS)
         self.run_publisher = self.create_publisher(DiagnosticStatus, protocol.RUN_STATUS_TOPIC, protocol.LATCHED_QOS)
         self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_QOS)
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS)
         self.agent_status_subscription = self.create_subscription(
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, self._on_agent_status, protocol.LATCHED_READER_QOS)
         self._publish_run_status("waiting")
@@ -92,7 +92,7 @@ class SupervisorNode(Node):
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         if msg.message == "ready":
-            self.ready_agents.add(msg.name)
+            self.ready_agents[msg.name] = protocol.status_values(msg)
         elif msg.level == DiagnosticStatus.ERROR and not self.done:
             self._abort(f"{msg.name} failed: {msg.message}")
 
@@ -106,18 +106,26 @@ class SupervisorNode(Node):
         if self.phase == "waiting":
             n = self.config.agents
             expected = {protocol.agent_name(i) for i in range(n)}
-            if (expected <= self.ready_agents
-                    and self.sample_publisher.get_subscription_count() >= n
-                    and self.topology_publisher.get_subscription_count() >= n
-                    and self.state_subscription.get_publisher_count() >= n):
+            if self._everyone_matched(expected):
                 self._started_wall = time.monotonic()
                 self._publish_run_status("running")
                 self._publish_sample(0)
             elif time.monotonic() - self._created > self.start_timeout:
-                missing = sorted(expected - self.ready_agents)
+                missing = sorted(expected - set(self.ready_agents))
                 self._abort(f"not every agent was ready within {self.start_timeout:.0f} s; missing: {', '.join(missing[:10])}")
         elif self.phase == "running" and self.paced:
             self._maybe_publish_next()
+
+    def _everyone_matched(self, expected: set[str]) -> bool:
+        """Every agent ready, and every match on both sides: each agent's state writer has matched
+        every host's reader and ours; our writers have matched every host."""
+        if not expected <= set(self.ready_agents):
+            return False
+        hosts = {self.ready_agents[name].get("host") for name in expected}
+        return (all(int(self.ready_agents[name].get("state_readers", 0)) >= len(hosts) + 1 for name in expected)
+                and self.sample_publisher.get_subscription_count() >= len(hosts)
+                and self.topology_publisher.get_subscription_count() >= len(hosts)
+                and self.state_subscription.get_publisher_count() >= len(expected))
 
     def _publish_sample(self, k: int) -> None:
         stamp_ns = int(self.stamps_ns[k])

@@ -7,7 +7,7 @@ import pytest
 import rclpy
 
 from sample_consensus import protocol
-from sample_consensus.agent import AgentNode
+from sample_consensus.agent import host_agents
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.launch import run_in_process
@@ -110,10 +110,10 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     queue_s, queue_o = iter(samples), iter(others)
     order = [next(queue_s) if slot in slots else next(queue_o) for slot in range(len(samples) + len(others))]
 
-    agent = AgentNode(0, context=context, parameter_overrides=protocol.experiment_overrides(config))
+    host, (agent,) = host_agents([0], context, protocol.experiment_overrides(config))
     published = []
     agent.state_publisher.publish = published.append
-    handlers = {"UInt64MultiArray": agent._on_sample, "Image": agent._on_topology, "JointState": agent._on_state}
+    handlers = {"UInt64MultiArray": host._on_sample, "Image": host._on_topology, "JointState": host._on_state}
     try:
         for msg in order:
             handlers[type(msg).__name__](msg)
@@ -123,3 +123,4 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
         assert agent.dropped == {}
     finally:
         agent.destroy_node()
+        host.destroy_node()
