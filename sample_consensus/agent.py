@@ -48,6 +48,8 @@ class AgentNode(Node):
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
             raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
+        self.start_timeout = protocol.declare_checked(self, "start_timeout", 120.0, float, minimum=0.0)
+        self.supervisor_timeout = protocol.declare_checked(self, "supervisor_timeout", 5.0, float, minimum=0.0)
         self.gain, _ = controller(self.config.region, self.config.gain)
         position, velocity = initial_state(self.config)
         self.position = position[self.agent_id].copy()
@@ -180,14 +182,17 @@ class AgentHost(Node):
     publisher they need and how many readers its own state publisher has matched; the supervisor
     starts once every match exists on both sides (a reliable volatile writer sends nothing to a
     reader it has not matched yet). After the start it watches the supervisor: gone for
-    ``supervisor_timeout`` seconds, every agent holds zero input, reports it and stops.
+    ``supervisor_timeout`` seconds, every agent holds zero input, reports it and stops; no first
+    sample within ``start_timeout`` seconds stops them too.
     """
 
-    def __init__(self, agents: list[AgentNode], *, context=None, supervisor_timeout: float = 5.0):
+    def __init__(self, agents: list[AgentNode], *, context=None):
         super().__init__(f"agent_host_{agents[0].agent_id}", context=context)
         self.agents = agents
         self.config = agents[0].config
-        self.supervisor_timeout = supervisor_timeout
+        self.start_timeout = agents[0].start_timeout
+        self.supervisor_timeout = agents[0].supervisor_timeout
+        self._created = time.monotonic()
         self.started = False
         self._reported: dict[int, int] = {}
         self._supervisor_missing_since: float | None = None
@@ -208,6 +213,9 @@ class AgentHost(Node):
     def _watch(self) -> None:
         if not self.started:
             self._report_matches()
+            if time.monotonic() - self._created > self.start_timeout and not self.done:
+                for agent in self.agents:
+                    agent.fail(f"no sample from a supervisor within {self.start_timeout:.0f} s")
             return
         if self.sample_subscription.get_publisher_count() == 0 and not self.done:
             now = time.monotonic()

@@ -124,3 +124,14 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     finally:
         agent.destroy_node()
         host.destroy_node()
+
+
+def test_paced_mode_waits_h_k_times_the_time_scale():
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=0.2, lambda_min=0.5, lambda_max=6.0,
+                               switch_every=2, steps=10, seed=4))
+    scale = 2.0
+    supervisor = run_in_process(config, timeout=60, paced=True, time_scale=scale)
+    assert supervisor.report["outcome"] == "finished" and supervisor.report["paced"] is True
+    expected_wall = scale * float(np.sum(draw_schedule(config).h_ns)) * 1e-9
+    assert supervisor.report["wall_time_s"] >= expected_wall  # a lower bound: pacing never runs early
+    assert_matches_simulator(supervisor, config)  # and pacing changes nothing in the numbers
