@@ -12,7 +12,6 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
 
 from sample_consensus.config import load_config
 from sample_consensus.design import controller

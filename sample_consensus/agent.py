@@ -14,7 +14,6 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -27,6 +26,7 @@ from .design import controller
 from .dynamics import consensus_input, seconds, step_double_integrator
 from .errors import InputError
 from .schedule import initial_state
+from .spin import node_main
 from .topology import laplacian, validate_topology
 
 
@@ -288,27 +288,6 @@ def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[A
     return AgentHost(agents, context=context), agents
 
 
-def run_nodes(nodes, context, done) -> None:
-    """Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, with a finite timeout.
-
-    The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
-    a timeout it ignores SIGTERM; spinning in short slices keeps the process responsive.
-    """
-    from rclpy.experimental import EventsExecutor
-
-    from rclpy.task import Future
-
-    executor = EventsExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    never = Future()  # events are handled inside the executor; done() is checked every slice
-    try:
-        while context.ok() and not done():
-            executor.spin_until_future_complete(never, timeout_sec=0.1)
-    finally:
-        executor.shutdown()
-
-
 def _parse_ids(text: str) -> list[int]:
     try:
         ids = [int(v) for v in text.split(",")]
@@ -336,35 +315,26 @@ def main(argv=None) -> int:
     process with `agent --ids 0,1,2 --ros-args --params-file ...`."""
     import argparse
 
-    from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(prog="agent", description="sample_consensus agent node(s)")
     parser.add_argument("--ids", help="comma-separated agent ids hosted by this process")
     args = parser.parse_args(remove_ros_args(argv)[1:])
-    context = rclpy.Context()
-    rclpy.init(args=argv, context=context)
-    nodes = []
-    try:
+
+    def build(context):
         ids = _parse_ids(args.ids) if args.ids else [_agent_id_parameter(context)]
         host, agents = host_agents(ids, context)
-        nodes = [host, *agents]
-        run_nodes(nodes, context, lambda: host.done)
-        failures = [f"{agent.get_name()}: {agent.failure}" for agent in agents if agent.failure]
-        for failure in failures:
-            print(f"agent: {failure}", file=sys.stderr)
-        return 1 if failures else 0
-    except InputError as error:
-        print(f"agent: error: {error}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
+        def outcome() -> int:
+            failures = [f"{agent.get_name()}: {agent.failure}" for agent in agents if agent.failure]
+            for failure in failures:
+                print(f"agent: {failure}", file=sys.stderr)
+            return 1 if failures else 0
+
+        return [host, *agents], lambda: host.done, outcome
+
+    return node_main("agent", argv, build)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -19,11 +19,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
-
 from .design import Region
 from .errors import InputError
 from .topology import load_topology_file
+from .yamlfile import read_yaml
 
 
 @dataclass(frozen=True)
@@ -130,7 +129,7 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         gain=tuple(_real(f"gain[{i}]", v) for i, v in enumerate(gain)),
         base_dir=str(base_dir),
     )
-    config.region  # checks the lambda interval is not inverted
+    Region(config.hmax, config.lambda_min, config.lambda_max)  # raises if the interval is inverted
     if config.hmax * 1e9 < 2:
         raise InputError(f"hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got {config.hmax})")
     return config
@@ -149,12 +148,6 @@ def parameter_section(document: Any, source: str) -> Mapping[str, Any]:
 def load_config(path: str | Path, **overrides: Any) -> ExperimentConfig:
     """Read and validate a parameter file; ``overrides`` (not None) replace its values."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise InputError(f"config: cannot read {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise InputError(f"config: {path} is not valid YAML ({error.__class__.__name__})") from None
-    values = dict(parameter_section(document, str(path)))
+    values = dict(parameter_section(read_yaml(path, "config"), str(path)))
     values.update({key: value for key, value in overrides.items() if value is not None})
     return from_mapping(values, path.parent)

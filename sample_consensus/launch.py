@@ -206,7 +206,8 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor
     import rclpy
     from rclpy.parameter import Parameter
 
-    from .agent import host_agents, run_nodes
+    from .agent import host_agents
+    from .spin import run_nodes
     from .protocol import experiment_overrides
     from .supervisor import SupervisorNode
 

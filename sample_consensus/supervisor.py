@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -28,6 +27,7 @@ from .dynamics import seconds
 from .errors import InputError
 from .schedule import draw_schedule
 from .simulate import disagreement, lyapunov
+from .spin import node_main
 from .topology import validate_topology
 
 
@@ -229,32 +229,20 @@ class SupervisorNode(Node):
 def main(argv=None) -> int:
     """`supervisor --ros-args --params-file config/example1.yaml [-p paced:=true -p out_dir:=runs/x]`."""
     from rclpy.duration import Duration
-    from rclpy.executors import ExternalShutdownException
 
-    from .agent import run_nodes
-
-    argv = sys.argv if argv is None else argv
-    context = rclpy.Context()
-    rclpy.init(args=argv, context=context)
-    node = None
-    try:
+    def build(context):
         node = SupervisorNode(context=context)
-        run_nodes([node], context, lambda: node.done)
-        node.run_publisher.wait_for_all_acked(Duration(seconds=5.0))
-        if node.report and node.report["outcome"] != "finished":
-            print(f"supervisor: run aborted: {node.report['reason']}", file=sys.stderr)
-            return 1
-        return 0
-    except InputError as error:
-        print(f"supervisor: error: {error}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
+        def outcome() -> int:
+            node.run_publisher.wait_for_all_acked(Duration(seconds=5.0))  # agents learn the end
+            if node.report and node.report["outcome"] != "finished":
+                print(f"supervisor: run aborted: {node.report['reason']}", file=sys.stderr)
+                return 1
+            return 0
+
+        return [node], lambda: node.done, outcome
+
+    return node_main("supervisor", sys.argv if argv is None else argv, build)
 
 if __name__ == "__main__":
     sys.exit(main())

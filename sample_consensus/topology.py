@@ -10,10 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
-
 from .design import Region
 from .errors import InputError
+from .yamlfile import read_yaml
 
 #: Relative slack for eigenvalues computed in floating point against the closed region.
 SPECTRUM_TOLERANCE = 1e-9
@@ -118,12 +117,7 @@ def random_topologies(rng: np.random.Generator, count: int, agents: int, region:
 def load_topology_file(path: str | Path, agents: int, region: Region) -> np.ndarray:
     """Read ``topologies: [matrix, ...]`` from a YAML file and validate each one."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise InputError(f"topology_file: cannot read {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise InputError(f"topology_file: {path} is not valid YAML ({error.__class__.__name__})") from None
+    document = read_yaml(path, "topology_file")
     if not isinstance(document, dict) or not isinstance(document.get("topologies"), list) or not document["topologies"]:
         raise InputError(f"topology_file: {path} must hold a non-empty list under the key 'topologies'")
     matrices = []

@@ -1,0 +1,56 @@
+"""Spinning nodes and the shared `main` of the node entry points."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+
+from .errors import InputError
+
+
+def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
+    """Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, in 0.1 s slices.
+
+    The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
+    a timeout it ignores SIGTERM; short slices keep the process responsive to signals.
+    """
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
+
+    executor = EventsExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    never = Future()  # events are handled inside the executor; done() is checked every slice
+    try:
+        while context.ok() and not done():
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+
+
+def node_main(prog: str, argv, build) -> int:
+    """Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
+
+    ``outcome()`` runs after spinning and returns the exit status; bad parameters exit 2 with one
+    line, Ctrl-C and SIGTERM exit 130, and the nodes and the context are always destroyed.
+    """
+    from rclpy.executors import ExternalShutdownException
+
+    context = rclpy.Context()
+    rclpy.init(args=argv, context=context)
+    nodes = []
+    try:
+        nodes, done, outcome = build(context)
+        run_nodes(nodes, context, done)
+        return outcome()
+    except InputError as error:
+        print(f"{prog}: error: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
