@@ -25,6 +25,7 @@ setup(
             "sample-consensus = sample_consensus.cli:main",
             "agent = sample_consensus.agent:main",
             "supervisor = sample_consensus.supervisor:main",
+            "recorder = sample_consensus.recorder:main",
         ],
     },
 )

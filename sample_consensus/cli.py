@@ -178,7 +178,8 @@ def cmd_run(args) -> int:
 
         options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
                              time_scale=args.time_scale, domain_id=args.domain_id,
-                             discovery_range=args.discovery_range, progress=progress)
+                             discovery_range=args.discovery_range, progress=progress,
+                             record=Path(args.record) if args.record else None)
         try:
             summary = run(config, options)
         except RuntimeError as error:
@@ -189,6 +190,55 @@ def cmd_run(args) -> int:
           f"over {summary['launcher']['processes']} processes; final disagreement {summary['final_disagreement']:.3e}; "
           f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
     return 0
+
+
+def cmd_analyze(args) -> int:
+    from .analysis import analyze
+
+    report = analyze(args.bag)
+    if args.json:
+        print(json.dumps(_jsonable(report), indent=2))
+    else:
+        summary = {key: value for key, value in report.items() if key not in ("disagreement", "lyapunov")}
+        _print(summary, False)
+    healthy = report["lyapunov_decreased_every_sample"] and not report["samples_with_missing_states"] \
+        and not report["missing_sample_indices"]
+    return 0 if healthy else 1
+
+
+def cmd_plot(args) -> int:
+    from .analysis import read_run
+    from .plots import recorded_run_figure
+    from .simulate import disagreement, lyapunov
+
+    run = read_run(args.bag)
+    stamps, position, velocity = run.trajectories()
+    complete = ~np.isnan(position).any(axis=(1, 2))
+    d = [disagreement(position[i], velocity[i]) for i in np.flatnonzero(complete)]
+    v = [lyapunov(position[i], velocity[i], run.transform) for i in np.flatnonzero(complete)]
+    recorded_run_figure(stamps[complete], position[complete], np.array(d), np.array(v), args.out,
+                        f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
+                        f"K = [{run.gain[0]:.4g}, {run.gain[1]:.4g}]")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_topics(args) -> int:
+    from .inspect_tools import list_topics
+
+    return list_topics(args.wait)
+
+
+def cmd_echo(args) -> int:
+    from .inspect_tools import echo
+
+    return echo(args.topic, args.count, args.wait, None if args.full else 32)
+
+
+def cmd_watch(args) -> int:
+    from .inspect_tools import watch
+
+    return watch(args.duration, args.interval, args.plain)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -235,11 +285,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one of the run's own)")
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes")
+    p.add_argument("--record", metavar="BAG", help="also record every topic into this rosbag2 (MCAP) folder")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("analyze", help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)")
+    p.add_argument("bag", help="rosbag2 folder written by `run --record` or the recorder node")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("plot", help="disagreement, V and positions of a recorded run")
+    p.add_argument("bag")
+    p.add_argument("--out", required=True, help="PNG file")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("topics", help="list topics with types and publisher and subscriber counts")
+    p.add_argument("--wait", type=float, default=3.0, help="longest time given to discovery, s")
+    p.set_defaults(func=cmd_topics)
+
+    p = sub.add_parser("echo", help="print a topic's messages as YAML")
+    p.add_argument("topic")
+    p.add_argument("--count", type=int, help="stop after this many messages")
+    p.add_argument("--wait", type=float, default=5.0, help="longest time to wait for a publisher, s")
+    p.add_argument("--full", action="store_true", help="print long arrays whole (default: first 32 items)")
+    p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("watch", help="live view of a running system")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: at the end of the run)")
+    p.add_argument("--interval", type=float, default=0.5, help="seconds between frames")
+    p.add_argument("--plain", action="store_true", help="append frames instead of redrawing the screen")
+    p.set_defaults(func=cmd_watch)
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
+    import signal
+
+    signal.signal(signal.SIGTERM, _interrupt)  # a terminated launcher still ends its children
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

@@ -48,6 +48,7 @@ class RunOptions:
     discovery_range: str = "LOCALHOST"
     start_timeout: float = 60.0
     progress: object = None              # callable(dict) for each progress line
+    record: Path | None = None           # bag folder: also run a recorder, which sample 0 waits for
     extra_env: dict = field(default_factory=dict)
 
 
@@ -114,6 +115,44 @@ def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
     return killed
 
 
+def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
+    """Fast DDS segments and locks that no running process has open or mapped.
+
+    A process killed with SIGKILL cannot remove its shared-memory segments; Fast DDS leaves them
+    in /dev/shm. One that no process maps or holds open is garbage and safe to delete.
+    """
+    if not root.is_dir():
+        return []
+    candidates = {p for p in root.iterdir() if "fastrtps" in p.name or "fastdds" in p.name}
+    if not candidates:
+        return []
+    in_use = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            in_use.update(line.split(maxsplit=5)[-1].strip() for line in (proc / "maps").read_text().splitlines()
+                          if str(root) in line)
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith(str(root)):
+                    in_use.add(target)
+        except OSError:
+            continue
+    return sorted(p for p in candidates if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use))
+
+
+def remove_stale_shared_memory() -> int:
+    removed = 0
+    for path in stale_shared_memory():
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:
+            pass
+    return removed
+
+
 def _read_progress(stream, callback) -> None:
     for line in iter(stream.readline, b""):
         try:
@@ -143,10 +182,15 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     children: list[Child] = []
     reader = None
     try:
+        observers = []
+        if options.record is not None:
+            children.append(_start("recorder", [*python, "sample_consensus.recorder", "--ros-args",
+                                                "-p", f"bag:={Path(options.record).resolve()}"], env, logs))
+            observers = ["-p", "observers:=[recorder]"]
         supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
                                            "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
                                            "-p", f"time_scale:={float(options.time_scale)}",
-                                           "-p", f"start_timeout:={float(options.start_timeout)}"],
+                                           "-p", f"start_timeout:={float(options.start_timeout)}", *observers],
                             env, logs, stdout=subprocess.PIPE)
         children.append(supervisor)
         reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress), daemon=True)
@@ -169,6 +213,8 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
                 failure = f"agents still running 10 s after the run finished: {', '.join(late)}"
     finally:
         killed = stop_children(children)
+        if killed or any(c.process.returncode == -signal.SIGKILL for c in children):
+            remove_stale_shared_memory()  # a SIGKILLed process cannot remove its segments
         if reader is not None:
             reader.join(timeout=2.0)
     leftover = [c.name for c in children if c.process.poll() is None]
@@ -197,8 +243,9 @@ def _supervise(children: list[Child], supervisor: Child) -> str | None:
         time.sleep(0.05)
 
 
-def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor_parameters):
-    """The whole team and the supervisor as nodes of one process on one executor.
+def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path | None = None,
+                   **supervisor_parameters):
+    """The whole team and the supervisor (and a recorder into ``record``) as nodes of one process.
 
     Returns the finished SupervisorNode (its report and trajectories); raises TimeoutError when
     the run does not end within ``timeout`` seconds. Uses a private rclpy context.
@@ -207,6 +254,7 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor
     from rclpy.parameter import Parameter
 
     from .agent import host_agents
+    from .recorder import RecorderNode
     from .spin import run_nodes
     from .protocol import experiment_overrides
     from .supervisor import SupervisorNode
@@ -217,12 +265,21 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, **supervisor
     try:
         overrides = experiment_overrides(config)
         extra = [Parameter(name, value=value) for name, value in supervisor_parameters.items()]
+        recorder = None
+        if record is not None:
+            recorder = RecorderNode(context=context, parameter_overrides=[Parameter("bag", value=str(record))])
+            nodes.append(recorder)
+            extra.append(Parameter("observers", value=["recorder"]))
         supervisor = SupervisorNode(context=context, parameter_overrides=overrides + extra)
         nodes.append(supervisor)
         host, agents = host_agents(range(config.agents), context, overrides)
         nodes.extend([host, *agents])
         deadline = time.monotonic() + timeout
-        run_nodes(nodes, context, lambda: supervisor.done or time.monotonic() > deadline)
+
+        def finished() -> bool:
+            return (supervisor.done and (recorder is None or recorder.done)) or time.monotonic() > deadline
+
+        run_nodes(nodes, context, finished)
         if not supervisor.done:
             raise TimeoutError(f"in-process run did not finish within {timeout} s (at sample {supervisor.k})")
         return supervisor

@@ -39,3 +39,35 @@ def heatmap_figure(hs: np.ndarray, lams: np.ndarray, values: np.ndarray, path: s
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def recorded_run_figure(stamps_ns: np.ndarray, position: np.ndarray, disagreement: np.ndarray,
+                        lyapunov: np.ndarray, path: str | Path, title: str) -> None:
+    """Disagreement and V against k, and the agents' positions over time (paths in 2-D or 3-D)."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), dpi=110)
+    k = np.arange(len(disagreement))
+    axes[0].semilogy(k, disagreement)
+    axes[0].set_xlabel("sample k")
+    axes[0].set_ylabel(r"$\max_{ij} |x_i - x_j|_\infty$")
+    axes[1].semilogy(k, lyapunov, color="tab:orange")
+    axes[1].set_xlabel("sample k")
+    axes[1].set_ylabel(r"$V(x_k)$")
+    t = stamps_ns * 1e-9
+    if position.shape[2] == 1:
+        for agent in range(position.shape[1]):
+            axes[2].plot(t, position[:, agent, 0], linewidth=0.8)
+        axes[2].set_xlabel("t [s]")
+        axes[2].set_ylabel("position [m]")
+    else:
+        for agent in range(position.shape[1]):
+            axes[2].plot(position[:, agent, 0], position[:, agent, 1], linewidth=0.8)
+            axes[2].plot(position[0, agent, 0], position[0, agent, 1], "o", markersize=3, color="gray")
+        axes[2].set_xlabel("x [m]")
+        axes[2].set_ylabel("y [m]")
+        axes[2].set_aspect("equal", adjustable="datalim")
+    for ax in axes:
+        ax.grid(True, which="both", linewidth=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

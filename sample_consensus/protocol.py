@@ -73,6 +73,24 @@ LATCHED_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reli
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Every topic of the system: (name, message type, writers' QoS, readers' QoS), for tools that
+#: take them all (the recorder, the inspector).
+def system_topics():
+    return [
+        (SAMPLE_TOPIC, UInt64MultiArray, STREAM_QOS, STREAM_READER_QOS),
+        (TOPOLOGY_TOPIC, Image, TOPOLOGY_QOS, TOPOLOGY_READER_QOS),
+        (STATES_TOPIC, JointState, STREAM_QOS, STREAM_READER_QOS),
+        (AGENT_STATUS_TOPIC, DiagnosticStatus, LATCHED_QOS, LATCHED_READER_QOS),
+        (RUN_STATUS_TOPIC, DiagnosticStatus, LATCHED_QOS, LATCHED_READER_QOS),
+    ]
+
+
+def type_name(msg_type) -> str:
+    """'sensor_msgs/msg/JointState' for the class."""
+    module = msg_type.__module__.split(".")
+    return f"{module[0]}/{module[1]}/{msg_type.__name__}"
+
+
 def agent_name(index: int) -> str:
     return f"agent_{index}"
 

@@ -58,16 +58,20 @@ class SimulationResult:
         }
 
 
-def draw_runs(config: ExperimentConfig, runs: int) -> list[Schedule]:
-    """Schedules of runs 0..runs-1; a topology file is read and validated once."""
-    file_topologies = config.topologies_from_file()
+def draw_runs(config: ExperimentConfig, runs: int, file_topologies: np.ndarray | None = None) -> list[Schedule]:
+    """Schedules of runs 0..runs-1; a topology file is read and validated once (or given)."""
+    if file_topologies is None:
+        file_topologies = config.topologies_from_file()
     return [draw_schedule(config, run, file_topologies) for run in range(runs)]
 
 
 def simulate(config: ExperimentConfig, gain, transform, runs: int = 1, save_trajectories: bool = False,
-             progress: Callable[[int], None] | None = None) -> SimulationResult:
-    """Simulate ``runs`` runs of ``config`` (run r uses the schedule and initial state of (seed, r))."""
-    schedules = draw_runs(config, runs)
+             progress: Callable[[int], None] | None = None, file_topologies: np.ndarray | None = None) -> SimulationResult:
+    """Simulate ``runs`` runs of ``config`` (run r uses the schedule and initial state of (seed, r)).
+
+    ``file_topologies`` stands in for the config's topology file (a bag carries its content).
+    """
+    schedules = draw_runs(config, runs, file_topologies)
     steps = config.steps
     h_ns = np.stack([s.h_ns for s in schedules])
     topology_index = np.stack([s.topology_index for s in schedules])

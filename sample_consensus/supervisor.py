@@ -41,11 +41,13 @@ class SupervisorNode(Node):
         self.time_scale = protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)
         self.start_timeout = protocol.declare_checked(self, "start_timeout", 60.0, float, minimum=0.0)
+        self.observers = self._observers()
         self.gain, self.transform = controller(self.config.region, self.config.gain)
         self.certificate = certify(self.gain, self.transform, self.config.region)
         if not self.certificate.certified:
             raise InputError(f"gain {self.gain.tolist()} is not certified for {self.config.region}")
-        self.schedule = draw_schedule(self.config)
+        self.file_topologies = self.config.topologies_from_file()
+        self.schedule = draw_schedule(self.config, file_topologies=self.file_topologies)
         for index, weights in enumerate(self.schedule.weights):
             validate_topology(weights, self.config.region, f"scheduled topology {index}")
         self.stamps_ns = self.schedule.stamps_ns
@@ -77,6 +79,15 @@ class SupervisorNode(Node):
         self._publish_run_status("waiting")
         self.timer = self.create_timer(0.005 if self.paced else 0.02, self._tick)
 
+    def _observers(self) -> list[str]:
+        """Nodes besides the agents (a recorder) that must be ready before sample 0."""
+        value = self.declare_parameter("observers", None, protocol.ParameterDescriptor(dynamic_typing=True)).value
+        if value is None:
+            return []
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
+            raise InputError(f"observers: must be a list of node names, e.g. [recorder] (got {value!r})")
+        return list(value)
+
     @property
     def done(self) -> bool:
         return self.phase in ("finished", "aborted")
@@ -85,10 +96,11 @@ class SupervisorNode(Node):
 
     def _publish_run_status(self, phase: str, level=DiagnosticStatus.OK, **extra) -> None:
         self.phase = phase
+        topologies = {} if self.file_topologies is None else {"topologies": json.dumps(self.file_topologies.tolist())}
         self.run_publisher.publish(protocol.status_message(
             self.get_name(), phase, level, sample=self.k, steps=self.config.steps,
             gain=json.dumps(self.gain.tolist()), transform=json.dumps(self.transform.tolist()),
-            config=json.dumps(self.config.parameters()), version=__version__, **extra))
+            config=json.dumps(self.config.parameters()), version=__version__, **topologies, **extra))
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         if msg.message == "ready":
@@ -106,25 +118,26 @@ class SupervisorNode(Node):
         if self.phase == "waiting":
             n = self.config.agents
             expected = {protocol.agent_name(i) for i in range(n)}
-            if self._everyone_matched(expected):
+            if self._everyone_matched(expected) and set(self.observers) <= set(self.ready_agents):
                 self._started_wall = time.monotonic()
                 self._publish_run_status("running")
                 self._publish_sample(0)
             elif time.monotonic() - self._created > self.start_timeout:
-                missing = sorted(expected - set(self.ready_agents))
+                missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
                 self._abort(f"not every agent was ready within {self.start_timeout:.0f} s; missing: {', '.join(missing[:10])}")
         elif self.phase == "running" and self.paced:
             self._maybe_publish_next()
 
     def _everyone_matched(self, expected: set[str]) -> bool:
         """Every agent ready, and every match on both sides: each agent's state writer has matched
-        every host's reader and ours; our writers have matched every host."""
+        every host's reader, every observer's and ours; our writers have matched every host and
+        observer."""
         if not expected <= set(self.ready_agents):
             return False
-        hosts = {self.ready_agents[name].get("host") for name in expected}
-        return (all(int(self.ready_agents[name].get("state_readers", 0)) >= len(hosts) + 1 for name in expected)
-                and self.sample_publisher.get_subscription_count() >= len(hosts)
-                and self.topology_publisher.get_subscription_count() >= len(hosts)
+        readers = len({self.ready_agents[name].get("host") for name in expected}) + len(self.observers)
+        return (all(int(self.ready_agents[name].get("state_readers", 0)) >= readers + 1 for name in expected)
+                and self.sample_publisher.get_subscription_count() >= readers
+                and self.topology_publisher.get_subscription_count() >= readers
                 and self.state_subscription.get_publisher_count() >= len(expected))
 
     def _publish_sample(self, k: int) -> None:

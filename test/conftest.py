@@ -15,6 +15,15 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def no_shared_memory_left_behind():
+    """Some tests SIGKILL processes on purpose; their Fast DDS segments are removed at the end."""
+    yield
+    from sample_consensus.launch import remove_stale_shared_memory
+
+    remove_stale_shared_memory()
+
+
 @pytest.fixture
 def small_config():
     """Five agents in one dimension, random topologies, switching every sample."""

@@ -61,6 +61,7 @@ def test_supervisor_and_agents_started_by_hand_complete_a_run(tmp_path):
     (["supervisor", "--ros-args", "--params-file", str(CONFIG_DIR / "example1.yaml"), "-p", "agents:=1"], "agents: must be >= 2"),
     (["supervisor", "--ros-args", "--params-file", str(CONFIG_DIR / "example1.yaml"), "-p", "time_scale:=fast"], "time_scale: must be a finite float"),
     (["agent", "--ids", "0,x", "--ros-args", "--params-file", str(CONFIG_DIR / "example1.yaml")], "--ids: must be comma-separated integers"),
+    (["recorder", "--ros-args", "-p", "flush_interval:=0.5"], "bag: the output folder is required"),
 ])
 def test_bad_parameters_end_the_node_with_exit_2(argv, fragment, tmp_path):
     out = subprocess.run([script(argv[0]), *argv[1:]], cwd=CONFIG_DIR, capture_output=True, text=True, timeout=60)

@@ -1,0 +1,141 @@
+"""Rebuild a run from its bag alone: provenance, samples, topologies, every agent's states.
+
+Reads the MCAP file with the `mcap` package and decodes with `mcap-ros2-support`, so analysis
+needs no ROS installation. The reader streams the file record by record, so a bag whose writer
+was killed is read up to its last complete record. No ROS import.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import ExperimentConfig, from_mapping
+from .errors import InputError
+from .simulate import disagreement, lyapunov
+from .yamlfile import read_yaml
+
+
+def bag_file(folder: str | Path) -> Path:
+    folder = Path(folder)
+    metadata = read_yaml(folder / "metadata.yaml", "bag")
+    try:
+        return folder / metadata["rosbag2_bagfile_information"]["relative_file_paths"][0]
+    except (KeyError, IndexError, TypeError):
+        raise InputError(f"bag: {folder}/metadata.yaml is not rosbag2 metadata") from None
+
+
+def iter_messages(folder: str | Path):
+    """(topic, log time ns, decoded message) in file order; stops at a truncated end."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag_file(folder), "rb") as stream:
+        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
+        try:
+            for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+                yield channel.topic, message.log_time, decoded
+        except (McapError, EOFError, ValueError):
+            return  # the writer was killed mid-record: everything before it was yielded
+
+
+@dataclass
+class RecordedRun:
+    """What a bag says about a run."""
+
+    config: ExperimentConfig
+    gain: np.ndarray
+    transform: np.ndarray
+    version: str
+    file_topologies: np.ndarray | None
+    samples: list[tuple[int, int, int]] = field(default_factory=list)        # (k, t_k ns, topology ns)
+    topologies: dict[int, np.ndarray] = field(default_factory=dict)           # effective ns -> W
+    states: dict[tuple[int, int], tuple] = field(default_factory=dict)        # (t ns, agent) -> (p, v, u)
+    duplicates: int = 0
+    outcome: str = ""
+
+    def trajectories(self):
+        """position, velocity (samples, N, D) with NaN where a state is missing, and the stamps."""
+        n, d = self.config.agents, self.config.dimensions
+        stamps = [t for _, t, _ in self.samples]
+        position = np.full((len(stamps), n, d), np.nan)
+        velocity = np.full_like(position, np.nan)
+        for row, t in enumerate(stamps):
+            for agent in range(n):
+                if (t, agent) in self.states:
+                    position[row, agent], velocity[row, agent] = self.states[(t, agent)][:2]
+        return np.array(stamps, dtype=np.int64), position, velocity
+
+
+def read_run(folder: str | Path) -> RecordedRun:
+    run = None
+    pending = []
+    for topic, _, msg in iter_messages(folder):
+        if topic.endswith("run_status"):
+            values = {kv.key: kv.value for kv in msg.values}
+            if run is None and "config" in values:
+                config = from_mapping({k: v for k, v in json.loads(values["config"]).items() if v != [] and v != ""})
+                topologies = np.array(json.loads(values["topologies"])) if "topologies" in values else None
+                run = RecordedRun(config, np.array(json.loads(values["gain"])), np.array(json.loads(values["transform"])),
+                                  values.get("version", ""), topologies)
+            if run is not None and msg.message in ("finished", "aborted"):
+                run.outcome = msg.message
+        else:
+            pending.append((topic, msg))
+    if run is None:
+        raise InputError(f"bag: {folder} holds no run status with the run's configuration")
+    for topic, msg in pending:
+        if topic.endswith("/sample"):
+            k, t, topology = (int(v) for v in msg.data)
+            run.samples.append((k, t, topology))
+        elif topic.endswith("/topology"):
+            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            run.topologies[t] = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
+        elif topic.endswith("/states"):
+            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            agent = int(msg.header.frame_id.rsplit("_", 1)[1])
+            if (t, agent) in run.states:
+                run.duplicates += 1
+            run.states[(t, agent)] = (list(msg.position), list(msg.velocity), list(msg.effort))
+    run.samples.sort()
+    return run
+
+
+def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
+    """Disagreement and V per sample, the certificate's verdict, gaps, and the re-run's agreement."""
+    run = read_run(folder)
+    stamps, position, velocity = run.trajectories()
+    complete = ~np.isnan(position).any(axis=(1, 2))
+    missing = {int(run.samples[i][0]): [a for a in range(run.config.agents) if (int(stamps[i]), a) not in run.states]
+               for i in np.flatnonzero(~complete)}
+    d = np.array([disagreement(position[i], velocity[i]) if complete[i] else np.nan for i in range(len(stamps))])
+    v = np.array([lyapunov(position[i], velocity[i], run.transform) if complete[i] else np.nan for i in range(len(stamps))])
+    ks = [k for k, _, _ in run.samples]
+    gaps = [k for k in range(ks[-1] + 1) if k not in set(ks)] if ks else []
+    finite_v = v[complete]
+    report = {
+        "bag": str(folder), "outcome": run.outcome or "incomplete", "samples": len(stamps),
+        "agents": run.config.agents, "K": run.gain.tolist(), "seed": run.config.seed, "version": run.version,
+        "topology_switches": len(run.topologies),
+        "lyapunov_decreased_every_sample": bool(np.all(np.diff(finite_v) < 0)) if finite_v.size > 1 else None,
+        "samples_with_missing_states": missing, "missing_sample_indices": gaps, "duplicate_states": run.duplicates,
+        "final_disagreement": float(d[complete][-1]) if complete.any() else None,
+        "disagreement": d.tolist(), "lyapunov": v.tolist(),
+    }
+    if compare_with_simulator and complete.any():
+        from .simulate import simulate
+
+        config = run.config.replace(steps=max(len(stamps) - 1, 1))
+        expected = simulate(config, run.gain, run.transform, runs=1, save_trajectories=True,
+                            file_topologies=run.file_topologies)
+        rows = np.flatnonzero(complete)
+        expected_p, expected_v = expected.position[0][rows], expected.velocity[0][rows]
+        report["simulator_max_abs_difference"] = float(max(np.abs(position[rows] - expected_p).max(),
+                                                           np.abs(velocity[rows] - expected_v).max()))
+        report["simulator_agrees"] = bool(np.allclose(position[rows], expected_p, rtol=1e-9, atol=1e-12)
+                                          and np.allclose(velocity[rows], expected_v, rtol=1e-9, atol=1e-12))
+    return report
