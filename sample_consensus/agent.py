@@ -3,8 +3,10 @@
 At sample k the agent advances its own state from t_{k-1} to t_k under the input it held
 (the exact ZOH step of the core), publishes x_i(t_k) stamped t_k, and, once it has the topology
 the sample names and every neighbour's state stamped t_k, computes u_i(t_k) and holds it.
-Messages are matched by stamp, never by arrival order: a sample that arrives early waits in a
-queue, states of later instants wait in a buffer, and nothing waits inside a callback.
+Messages are matched by stamp and topology id, never by arrival order: a sample that arrives
+early waits in a queue, states of later instants wait in a buffer, and nothing waits inside a
+callback. A sample re-issued (same k and t_k, another topology) makes the agent recompute u_k:
+that is how the supervisor drops a lost agent; an agent left with no edge has been dropped.
 """
 
 from __future__ import annotations
@@ -27,8 +29,7 @@ from .dynamics import consensus_input, seconds, step_double_integrator
 from .errors import InputError
 from .schedule import initial_state
 from .spin import node_main
-from .topology import laplacian, validate_topology
-
+from .topology import laplacian, validate_team_topology
 
 #: Instants whose states may wait for their sample; the lockstep needs at most two.
 MAX_BUFFERED_INSTANTS = 8
@@ -49,7 +50,7 @@ class AgentNode(Node):
         if not 0 <= self.agent_id < self.config.agents:
             raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
         self.start_timeout = protocol.declare_checked(self, "start_timeout", 120.0, float, minimum=0.0)
-        self.supervisor_timeout = protocol.declare_checked(self, "supervisor_timeout", 5.0, float, minimum=0.0)
+        self.supervisor_timeout = protocol.declare_checked(self, "supervisor_timeout", 3.0, float, minimum=0.0)
         self.gain, _ = controller(self.config.region, self.config.gain)
         position, velocity = initial_state(self.config)
         self.position = position[self.agent_id].copy()
@@ -58,11 +59,14 @@ class AgentNode(Node):
         self.last_stamp_ns: int | None = None
 
         self.pending_samples: deque[tuple[int, int, int]] = deque()
-        self.current: tuple[int, int, int] | None = None     # sample waiting for its neighbours
-        self.laplacian_rows: dict[int, tuple] = {}           # topology stamp -> (own row, neighbours)
+        self.current: tuple[int, int, int] | None = None     # sample whose input is not computed yet
+        self.taken: tuple[int, int, int] | None = None       # the last sample whose input was computed
+        self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
         self.refused_topologies: set[int] = set()
         self.neighbour_states: dict[int, dict[int, tuple]] = {}
+        self.recent_stamps: deque[int] = deque(maxlen=4)     # instants of the latest samples
         self.dropped: dict[str, int] = {}
+        self._last_logged: dict[str, float] = {}
         self.finished = False
         self.failure: str | None = None
 
@@ -81,9 +85,14 @@ class AgentNode(Node):
         self.get_logger().error(reason)
         self.publish_status(reason, DiagnosticStatus.ERROR)
 
-    def drop(self, cause: str, detail: str) -> None:
+    def drop(self, cause: str, detail: str, level: str = "warning") -> None:
+        """Count a dropped message; log it at most once a second per cause."""
         self.dropped[cause] = self.dropped.get(cause, 0) + 1
-        self.get_logger().warning(f"dropped a message ({cause}): {detail}", throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self._last_logged.get(cause, -1.0) >= 1.0:
+            self._last_logged[cause] = now
+            getattr(self.get_logger(), level)(f"dropped ({cause}, {self.dropped[cause]} so far): {detail}")
+            self.publish_status("running", DiagnosticStatus.WARN)
 
     # --- inputs, already decoded by the host ----------------------------------------------------
 
@@ -91,15 +100,14 @@ class AgentNode(Node):
         self.pending_samples.append(sample)
         self._advance()
 
-    def take_topology(self, effective_ns: int, weights: np.ndarray | None, error: str = "") -> None:
+    def take_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "") -> None:
         """A validated topology, or (weights None) one refused for leaving the certified region."""
         if weights is None:
-            self.refused_topologies.add(effective_ns)
-            self.dropped["refused topology"] = self.dropped.get("refused topology", 0) + 1
-            self.get_logger().error(f"refused a topology outside the certified region: {error}")
+            self.refused_topologies.add(topology_id)
+            self.drop("refused topology", error, level="error")
         else:
             row = laplacian(weights)[self.agent_id]
-            self.laplacian_rows[effective_ns] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
+            self.rows[topology_id] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
         self._advance()
 
     def take_state(self, index: int, stamp_ns: int, position: list, velocity: list, frame: str) -> None:
@@ -108,9 +116,10 @@ class AgentNode(Node):
                                                       and velocity == self.velocity.tolist()):
                 self.drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
             return  # our own sample, echoed back by the shared topic
-        if self.last_stamp_ns is not None and (stamp_ns < self.last_stamp_ns or (
-                stamp_ns == self.last_stamp_ns and self.current is None)):
-            return  # a sample already taken: this sender is not a neighbour of ours at it
+        if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+            if stamp_ns not in self.recent_stamps:
+                self.drop("stamp not a sample", f"{frame} at t={stamp_ns} ns")
+            return  # a neighbour of others, not ours, at a sample already taken
         states = self.neighbour_states.get(stamp_ns)
         if states is None:
             if len(self.neighbour_states) >= MAX_BUFFERED_INSTANTS:
@@ -118,47 +127,73 @@ class AgentNode(Node):
                 return
             states = self.neighbour_states[stamp_ns] = {}
         if index in states:
-            self.drop("duplicate state", f"{frame} at t={stamp_ns} ns")
+            same = states[index] == (position, velocity)
+            self.drop("duplicate state" if same else "conflicting duplicate",
+                      f"{frame} at t={stamp_ns} ns" + ("" if same else ": a second sender claims this agent"))
             return
         states[index] = (position, velocity)
         self._advance()
 
     # --- the sampled law ------------------------------------------------------------------------
 
-    def _row_in_force(self, topology_stamp_ns: int):
-        """(Laplacian row, neighbours incl. self) the sample names; for a refused topology, the
-        last valid one before it."""
-        if topology_stamp_ns in self.laplacian_rows:
-            return self.laplacian_rows[topology_stamp_ns]
-        if topology_stamp_ns in self.refused_topologies:
-            earlier = [s for s in self.laplacian_rows if s < topology_stamp_ns]
+    def _row_in_force(self, topology_id: int):
+        """(Laplacian row, neighbours incl. self) of the topology the sample names; for a refused
+        one, the last valid topology before it."""
+        if topology_id in self.rows:
+            return self.rows[topology_id]
+        if topology_id in self.refused_topologies:
+            earlier = [t for t in self.rows if t < topology_id]
             if earlier:
-                return self.laplacian_rows[max(earlier)]
+                return self.rows[max(earlier)]
         return None
+
+    def _next_sample(self) -> None:
+        """Start the next queued sample: step to its instant and publish, or recompute a re-issue."""
+        k, stamp_ns, topology_id = self.pending_samples.popleft()
+        if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
+            if self.taken is not None and self.taken[:2] == (k, stamp_ns) and self.taken[2] != topology_id:
+                self.current = (k, stamp_ns, topology_id)  # re-issued with a new topology: recompute u_k
+            else:
+                self.drop("duplicate sample", f"sample {k} at t={stamp_ns} ns")
+            return
+        if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+            self.drop("stale sample", f"sample {k} at t={stamp_ns} ns")
+            return
+        if self.last_stamp_ns is not None:
+            h = seconds(stamp_ns - self.last_stamp_ns)
+            self.position, self.velocity = step_double_integrator(self.position, self.velocity, self.held_input, h)
+        self.last_stamp_ns = stamp_ns
+        self.recent_stamps.append(stamp_ns)
+        for old in [s for s in self.neighbour_states if s < stamp_ns]:
+            if old not in self.recent_stamps:
+                self.drop("stamp not a sample", f"{len(self.neighbour_states[old])} state(s) at t={old} ns")
+            del self.neighbour_states[old]
+        self.state_publisher.publish(protocol.state_message(
+            self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
+        self.current = (k, stamp_ns, topology_id)
 
     def _advance(self) -> None:
         """Take every step the messages received so far allow."""
         while not self.finished:
+            if self.current is not None and self.pending_samples and self.pending_samples[0][:2] == self.current[:2]:
+                self.current = self.pending_samples.popleft()  # re-issued while we wait: its topology applies
+                continue
             if self.current is None:
                 if not self.pending_samples:
                     return
-                k, stamp_ns, topology_ns = self.pending_samples.popleft()
-                if self.last_stamp_ns is not None:
-                    if stamp_ns <= self.last_stamp_ns:
-                        self.drop("stale sample", f"sample {k} at t={stamp_ns} ns")
-                        continue
-                    h = seconds(stamp_ns - self.last_stamp_ns)
-                    self.position, self.velocity = step_double_integrator(
-                        self.position, self.velocity, self.held_input, h)
-                self.last_stamp_ns = stamp_ns
-                self.state_publisher.publish(protocol.state_message(
-                    self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
-                self.current = (k, stamp_ns, topology_ns)
-            k, stamp_ns, topology_ns = self.current
-            in_force = self._row_in_force(topology_ns)
+                self._next_sample()
+                continue
+            k, stamp_ns, topology_id = self.current
+            in_force = self._row_in_force(topology_id)
             if in_force is None:
                 return
             row, neighbours = in_force
+            if not row.any():
+                self.finished = True
+                self.held_input[:] = 0.0
+                self.get_logger().warning(f"dropped from the team at sample {k}; stopping")
+                self.publish_status("dropped from the team", sample=k)
+                return
             states = self.neighbour_states.setdefault(stamp_ns, {})
             states[self.agent_id] = (self.position, self.velocity)
             if not all(j in states for j in neighbours):
@@ -168,11 +203,9 @@ class AgentNode(Node):
             for j in neighbours:
                 position[j], velocity[j] = states[j]
             self.held_input = consensus_input(self.gain, row, position, velocity)[0]
-            self.current = None
-            for old in [s for s in self.neighbour_states if s <= stamp_ns]:
-                del self.neighbour_states[old]
-            for old in [s for s in self.laplacian_rows if s < topology_ns]:
-                del self.laplacian_rows[old]
+            self.taken, self.current = self.current, None
+            for old in [t for t in self.rows if t < topology_id]:
+                del self.rows[old]
 
 
 class AgentHost(Node):
@@ -181,9 +214,10 @@ class AgentHost(Node):
     Before the start it reports, for each agent, that its host's readers have matched every
     publisher they need and how many readers its own state publisher has matched; the supervisor
     starts once every match exists on both sides (a reliable volatile writer sends nothing to a
-    reader it has not matched yet). After the start it watches the supervisor: gone for
-    ``supervisor_timeout`` seconds, every agent holds zero input, reports it and stops; no first
-    sample within ``start_timeout`` seconds stops them too.
+    reader it has not matched yet). After the start it watches the supervisor: nothing from it
+    (samples, or the run status it repeats every 0.5 s) for ``supervisor_timeout`` seconds, and
+    every agent holds zero input, reports it and stops; no first sample within ``start_timeout``
+    seconds stops them too.
     """
 
     def __init__(self, agents: list[AgentNode], *, context=None):
@@ -193,9 +227,9 @@ class AgentHost(Node):
         self.start_timeout = agents[0].start_timeout
         self.supervisor_timeout = agents[0].supervisor_timeout
         self._created = time.monotonic()
+        self._heard_supervisor = time.monotonic()
         self.started = False
         self._reported: dict[int, int] = {}
-        self._supervisor_missing_since: float | None = None
         self.sample_subscription = self.create_subscription(
             UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS)
         self.topology_subscription = self.create_subscription(
@@ -211,21 +245,18 @@ class AgentHost(Node):
         return all(agent.finished for agent in self.agents)
 
     def _watch(self) -> None:
+        now = time.monotonic()
         if not self.started:
             self._report_matches()
-            if time.monotonic() - self._created > self.start_timeout and not self.done:
+            if now - self._created > self.start_timeout and not self.done:
                 for agent in self.agents:
                     agent.fail(f"no sample from a supervisor within {self.start_timeout:.0f} s")
             return
-        if self.sample_subscription.get_publisher_count() == 0 and not self.done:
-            now = time.monotonic()
-            self._supervisor_missing_since = self._supervisor_missing_since or now
-            if now - self._supervisor_missing_since > self.supervisor_timeout:
-                for agent in self.agents:
+        if now - self._heard_supervisor > self.supervisor_timeout and not self.done:
+            for agent in self.agents:
+                if not agent.finished:
                     agent.held_input[:] = 0.0
-                    agent.fail(f"supervisor lost for {self.supervisor_timeout:.1f} s; holding zero input")
-        else:
-            self._supervisor_missing_since = None
+                    agent.fail(f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input")
 
     def _report_matches(self) -> None:
         """Say 'ready' once the readers are matched, and again whenever a writer's count changes."""
@@ -245,12 +276,15 @@ class AgentHost(Node):
             agent.drop(cause, detail)
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
+        self._heard_supervisor = time.monotonic()
         if msg.message in ("finished", "aborted"):
             for agent in self.agents:
-                agent.finished = True
-                agent.publish_status("finished")
+                if not agent.finished:
+                    agent.finished = True
+                    agent.publish_status("finished")
 
     def _on_sample(self, msg: UInt64MultiArray) -> None:
+        self._heard_supervisor = time.monotonic()
         try:
             sample = protocol.decode_sample(msg)
         except InputError as error:
@@ -261,16 +295,19 @@ class AgentHost(Node):
             agent.take_sample(sample)
 
     def _on_topology(self, msg: Image) -> None:
-        effective_ns = protocol.nanoseconds(msg.header.stamp)
         try:
-            effective_ns, weights = protocol.decode_topology(msg, self.config.agents)
-            validate_topology(weights, self.config.region, f"topology from t={effective_ns} ns")
+            topology_id, effective_ns, weights = protocol.decode_topology(msg, self.config.agents)
+        except InputError as error:
+            self._drop_all("malformed topology", str(error))
+            return
+        try:
+            validate_team_topology(weights, self.config.region, f"topology {topology_id}")
         except InputError as error:
             for agent in self.agents:
-                agent.take_topology(effective_ns, None, str(error))
+                agent.take_topology(topology_id, None, str(error))
             return
         for agent in self.agents:
-            agent.take_topology(effective_ns, weights)
+            agent.take_topology(topology_id, weights)
 
     def _on_state(self, msg: JointState) -> None:
         try:

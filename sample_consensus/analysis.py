@@ -52,8 +52,8 @@ class RecordedRun:
     transform: np.ndarray
     version: str
     file_topologies: np.ndarray | None
-    samples: list[tuple[int, int, int]] = field(default_factory=list)        # (k, t_k ns, topology ns)
-    topologies: dict[int, np.ndarray] = field(default_factory=dict)           # effective ns -> W
+    samples: list[tuple[int, int, int]] = field(default_factory=list)        # (k, t_k ns, topology id)
+    topologies: dict[int, tuple[int, np.ndarray]] = field(default_factory=dict)  # id -> (effective ns, W)
     states: dict[tuple[int, int], tuple] = field(default_factory=dict)        # (t ns, agent) -> (p, v, u)
     duplicates: int = 0
     outcome: str = ""
@@ -94,14 +94,16 @@ def read_run(folder: str | Path) -> RecordedRun:
             run.samples.append((k, t, topology))
         elif topic.endswith("/topology"):
             t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            run.topologies[t] = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
+            topology_id = int(msg.header.frame_id.rsplit("/", 1)[1])
+            weights = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
+            run.topologies[topology_id] = (t, weights)
         elif topic.endswith("/states"):
             t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             agent = int(msg.header.frame_id.rsplit("_", 1)[1])
             if (t, agent) in run.states:
                 run.duplicates += 1
             run.states[(t, agent)] = (list(msg.position), list(msg.velocity), list(msg.effort))
-    run.samples.sort()
+    run.samples = sorted({(k, t): (k, t, topology) for k, t, topology in sorted(run.samples)}.values())
     return run
 
 

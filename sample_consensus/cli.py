@@ -169,6 +169,8 @@ def cmd_run(args) -> int:
     config.topologies_from_file()  # a bad topology file is refused before any process starts
     if args.time_scale < 0:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
+    if not args.agent_timeout > 0:
+        raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
     out = Path(args.out or Path("runs") / Path(args.config).stem)
     with tqdm(total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr) as bar:
         def progress(record):
@@ -179,13 +181,17 @@ def cmd_run(args) -> int:
         options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
                              time_scale=args.time_scale, domain_id=args.domain_id,
                              discovery_range=args.discovery_range, progress=progress,
-                             record=Path(args.record) if args.record else None)
+                             record=Path(args.record) if args.record else None,
+                             on_agent_loss=args.on_agent_loss, agent_timeout=args.agent_timeout)
         try:
             summary = run(config, options)
         except RuntimeError as error:
             bar.close()
             print(f"sample-consensus: run failed: {error}", file=sys.stderr)
             return 1
+    for event in summary.get("events", []):
+        print(f"sample {event['sample']}: {event['event']}: "
+              + ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("sample", "event")), file=sys.stderr)
     print(f"{summary['samples']} samples in {summary['wall_time_s']:.2f} s ({summary['samples_per_second']:.0f}/s) "
           f"over {summary['launcher']['processes']} processes; final disagreement {summary['final_disagreement']:.3e}; "
           f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
@@ -286,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes")
     p.add_argument("--record", metavar="BAG", help="also record every topic into this rosbag2 (MCAP) folder")
+    p.add_argument("--on-agent-loss", choices=["abort", "drop"], default="abort",
+                   help="a lost agent aborts the run (default), or leaves the team and the rest go on")
+    p.add_argument("--agent-timeout", type=float, default=2.0, help="s without an agent's state before it is lost")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("analyze", help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)")

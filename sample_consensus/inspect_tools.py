@@ -148,6 +148,7 @@ class _TeamView:
         self.states: dict[int, dict[int, tuple]] = {}
         self.last_complete = None
         self.last_switch = None
+        self.topology_id = None
         self.arrivals = {name: deque() for name in ("sample", "topology", "states")}
 
     def arrived(self, kind: str) -> None:
@@ -166,11 +167,11 @@ class _TeamView:
 
     def on_sample(self, msg) -> None:
         self.arrived("sample")
-        k, stamp, topology_stamp = protocol.decode_sample(msg)
+        k, stamp, topology_id = protocol.decode_sample(msg)
+        if topology_id != self.topology_id:
+            self.topology_id, self.last_switch = topology_id, k
         self.sample = k
         self.stamps[stamp] = k
-        if topology_stamp == stamp:
-            self.last_switch = k
 
     def on_state(self, msg) -> None:
         self.arrived("states")

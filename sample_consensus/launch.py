@@ -30,6 +30,7 @@ class Child:
     name: str
     process: subprocess.Popen
     log: Path
+    agent_ids: tuple = ()
 
     def tail(self, lines: int = 5) -> str:
         try:
@@ -49,6 +50,9 @@ class RunOptions:
     start_timeout: float = 60.0
     progress: object = None              # callable(dict) for each progress line
     record: Path | None = None           # bag folder: also run a recorder, which sample 0 waits for
+    on_agent_loss: str = "abort"         # or "drop"
+    agent_timeout: float = 2.0           # s without an agent's state before it is lost
+    supervisor_timeout: float = 3.0      # s of silence before agents give up on the supervisor
     extra_env: dict = field(default_factory=dict)
 
 
@@ -84,12 +88,12 @@ def agent_groups(agents: int, per_process: int) -> list[list[int]]:
     return [ids[i:i + per_process] for i in range(0, agents, per_process)]
 
 
-def _start(name: str, argv: list[str], env: dict, logs: Path, stdout=None) -> Child:
+def _start(name: str, argv: list[str], env: dict, logs: Path, stdout=None, agent_ids=()) -> Child:
     log = logs / f"{name}.log"
     with open(log, "wb") as stream:
         process = subprocess.Popen(argv, env=env, stdout=stdout or stream, stderr=stream,
                                    stdin=subprocess.DEVNULL, start_new_session=True)
-    return Child(name, process, log)
+    return Child(name, process, log, tuple(agent_ids))
 
 
 def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
@@ -190,27 +194,19 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
         supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
                                            "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
                                            "-p", f"time_scale:={float(options.time_scale)}",
-                                           "-p", f"start_timeout:={float(options.start_timeout)}", *observers],
+                                           "-p", f"start_timeout:={float(options.start_timeout)}",
+                                           "-p", f"on_agent_loss:={options.on_agent_loss}",
+                                           "-p", f"agent_timeout:={float(options.agent_timeout)}", *observers],
                             env, logs, stdout=subprocess.PIPE)
         children.append(supervisor)
         reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress), daemon=True)
         reader.start()
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
-            children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args],
-                                   env, logs))
-        failure = _supervise(children, supervisor)
-        if failure is None:
-            agents = [c for c in children if c is not supervisor]
-            deadline = time.monotonic() + 10.0
-            while time.monotonic() < deadline and any(c.process.poll() is None for c in agents):
-                time.sleep(0.05)
-            late = [c.name for c in agents if c.process.poll() is None]
-            failed = [c for c in agents if c.process.poll() not in (None, 0)]
-            if failed:
-                failure = f"{failed[0].name} exited with {failed[0].process.returncode}: {failed[0].tail()}"
-            elif late:
-                failure = f"agents still running 10 s after the run finished: {', '.join(late)}"
+            children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
+                                          "-p", f"supervisor_timeout:={float(options.supervisor_timeout)}"],
+                                   env, logs, agent_ids=ids))
+        failure = _wait_for_the_end(children, supervisor, options)
     finally:
         killed = stop_children(children)
         if killed or any(c.process.returncode == -signal.SIGKILL for c in children):
@@ -231,24 +227,36 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     return summary
 
 
-def _supervise(children: list[Child], supervisor: Child) -> str | None:
-    """Wait for the supervisor to end; any child ending badly first is the run's failure."""
-    while True:
-        code = supervisor.process.poll()
-        if code is not None:
-            return None if code == 0 else f"supervisor exited with {code}: {supervisor.tail()}"
-        for child in children:
-            if child is not supervisor and child.process.poll() not in (None, 0):
-                return f"{child.name} exited with {child.process.returncode}: {child.tail()}"
+def _wait_for_the_end(children: list[Child], supervisor: Child, options: RunOptions) -> str | None:
+    """The supervisor decides the run (it detects lost agents itself, on any host); then every
+    agent still in the team must end by itself. Returns the failure, or None."""
+    while supervisor.process.poll() is None:
         time.sleep(0.05)
+    agents = [c for c in children if c is not supervisor]
+    # agents end on the supervisor's final status, or on its silence after supervisor_timeout
+    deadline = time.monotonic() + options.supervisor_timeout + 10.0
+    while time.monotonic() < deadline and any(c.process.poll() is None for c in agents):
+        time.sleep(0.05)
+    if supervisor.process.returncode != 0:
+        return f"supervisor exited with {supervisor.process.returncode}: {supervisor.tail()}"
+    summary_path = supervisor.log.parent.parent / "summary.json"
+    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path.exists() else set()
+    for child in agents:
+        code = child.process.poll()
+        if code is None:
+            return f"{child.name} still running {options.supervisor_timeout + 10:.0f} s after the run finished"
+        if code != 0 and not set(child.agent_ids) & lost:
+            return f"{child.name} exited with {code}: {child.tail()}"
+    return None
 
 
 def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path | None = None,
-                   **supervisor_parameters):
+                   guests=None, **supervisor_parameters):
     """The whole team and the supervisor (and a recorder into ``record``) as nodes of one process.
 
-    Returns the finished SupervisorNode (its report and trajectories); raises TimeoutError when
-    the run does not end within ``timeout`` seconds. Uses a private rclpy context.
+    ``guests(context)`` may add nodes of its own (the tests' hostile publishers). Returns the
+    finished SupervisorNode (its report and trajectories); raises TimeoutError when the run does
+    not end within ``timeout`` seconds. Uses a private rclpy context.
     """
     import rclpy
     from rclpy.parameter import Parameter
@@ -274,6 +282,8 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path
         nodes.append(supervisor)
         host, agents = host_agents(range(config.agents), context, overrides)
         nodes.extend([host, *agents])
+        if guests is not None:
+            nodes.extend(guests(context))
         deadline = time.monotonic() + timeout
 
         def finished() -> bool:

@@ -7,9 +7,10 @@ can echo. Instants travel as whole nanoseconds, so h_k = t_{k+1} - t_k is exact 
 topic                      type                               QoS                        publisher
 =========================  =================================  =========================  ==========
 consensus/sample           std_msgs/UInt64MultiArray          reliable, volatile, 64     supervisor
-                           [k, t_k ns, topology stamp ns]
+                           [k, t_k ns, topology id]
 consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transient, 64    supervisor
-                           stamp: t at which it takes effect
+                           stamp: t it takes effect, frame
+                           topology/<id>
 consensus/states           sensor_msgs/JointState             reliable, volatile, 64     agents
                            stamp t_k, frame agent_<i>, one
                            joint per axis: p, v, held input
@@ -50,7 +51,7 @@ AGENT_STATUS_TOPIC = "consensus/agent_status"
 RUN_STATUS_TOPIC = "consensus/run_status"
 
 AXES = ("x", "y", "z")
-SAMPLE_FIELDS = "k,stamp_ns,topology_stamp_ns"
+SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
 #: Samples and states: reliable and volatile, 64 messages kept per writer (the lockstep keeps
 #: every reader within a couple of samples of every writer, so none is overwritten undelivered).
@@ -106,30 +107,37 @@ def nanoseconds(time: Time) -> int:
 
 # --- sample -----------------------------------------------------------------------------------
 
-def sample_message(k: int, stamp_ns: int, topology_stamp_ns: int) -> UInt64MultiArray:
+def sample_message(k: int, stamp_ns: int, topology_id: int) -> UInt64MultiArray:
+    """Sample k at t_k with the topology in force. The same k and t_k again with another topology
+    id re-issues the sample: agents recompute u_k with the new topology (an agent was dropped)."""
     msg = UInt64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=SAMPLE_FIELDS, size=3, stride=3)]
-    msg.data = [int(k), int(stamp_ns), int(topology_stamp_ns)]
+    msg.data = [int(k), int(stamp_ns), int(topology_id)]
     return msg
 
 
 def decode_sample(msg: UInt64MultiArray) -> tuple[int, int, int]:
     if len(msg.data) != 3:
         raise InputError(f"sample: expected [{SAMPLE_FIELDS}], got {len(msg.data)} values")
-    k, stamp_ns, topology_stamp_ns = (int(v) for v in msg.data)
-    if topology_stamp_ns > stamp_ns:
-        raise InputError(f"sample {k}: topology stamp {topology_stamp_ns} is later than the sample {stamp_ns}")
-    return k, stamp_ns, topology_stamp_ns
+    k, stamp_ns, topology_id = (int(v) for v in msg.data)
+    return k, stamp_ns, topology_id
 
 
 # --- topology ---------------------------------------------------------------------------------
 
-def topology_message(weights: np.ndarray, effective_ns: int) -> Image:
-    """The adjacency matrix as a one-channel float64 image: row i is agent i's weights."""
+TOPOLOGY_FRAME = "topology/"
+
+
+def topology_message(weights: np.ndarray, effective_ns: int, topology_id: int) -> Image:
+    """The adjacency matrix as a one-channel float64 image: row i is agent i's weights.
+
+    ``header.stamp`` is the instant it takes effect, ``header.frame_id`` "topology/<id>", the id
+    the samples name. An agent with no edge (a zero row) has been dropped from the team.
+    """
     w = np.ascontiguousarray(weights, dtype=np.float64)
     msg = Image()
     msg.header.stamp = stamp(effective_ns)
-    msg.header.frame_id = "topology"
+    msg.header.frame_id = f"{TOPOLOGY_FRAME}{int(topology_id)}"
     msg.height, msg.width = w.shape
     msg.encoding = "64FC1"
     msg.is_bigendian = int(sys.byteorder == "big")
@@ -138,7 +146,11 @@ def topology_message(weights: np.ndarray, effective_ns: int) -> Image:
     return msg
 
 
-def decode_topology(msg: Image, agents: int) -> tuple[int, np.ndarray]:
+def decode_topology(msg: Image, agents: int) -> tuple[int, int, np.ndarray]:
+    """(topology id, effective stamp ns, weights), or InputError."""
+    frame = msg.header.frame_id
+    if not frame.startswith(TOPOLOGY_FRAME) or not frame[len(TOPOLOGY_FRAME):].isdigit():
+        raise InputError(f"topology: frame_id {frame!r} is not 'topology/<id>'")
     if msg.encoding != "64FC1" or msg.height != agents or msg.width != agents or msg.step != 8 * agents:
         raise InputError(
             f"topology: expected a {agents}x{agents} 64FC1 image, got {msg.height}x{msg.width} {msg.encoding!r}"
@@ -147,7 +159,8 @@ def decode_topology(msg: Image, agents: int) -> tuple[int, np.ndarray]:
     if len(data) != 8 * agents * agents:
         raise InputError(f"topology: {len(data)} bytes of data for {agents}x{agents} float64")
     dtype = ">f8" if msg.is_bigendian else "<f8"
-    return nanoseconds(msg.header.stamp), np.frombuffer(data, dtype=dtype).reshape(agents, agents).astype(float)
+    weights = np.frombuffer(data, dtype=dtype).reshape(agents, agents).astype(float)
+    return int(frame[len(TOPOLOGY_FRAME):]), nanoseconds(msg.header.stamp), weights
 
 
 # --- agent state ------------------------------------------------------------------------------

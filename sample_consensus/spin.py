@@ -34,17 +34,25 @@ def node_main(prog: str, argv, build) -> int:
     """Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
 
     ``outcome()`` runs after spinning and returns the exit status; bad parameters exit 2 with one
-    line, Ctrl-C and SIGTERM exit 130, and the nodes and the context are always destroyed.
+    line, SIGINT and SIGTERM exit 130, and the nodes and the context are always destroyed.
+    The signals only set a flag that ends the spin loop: no exception lands inside a callback
+    half-way through (a recorder's bag stays consistent, a supervisor writes its report).
     """
-    from rclpy.executors import ExternalShutdownException
+    import signal
 
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, frame: stop.append(number))
     context = rclpy.Context()
-    rclpy.init(args=argv, context=context)
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     try:
         nodes, done, outcome = build(context)
-        run_nodes(nodes, context, done)
-        return outcome()
+        run_nodes(nodes, context, lambda: bool(stop) or done())
+        return 130 if stop else outcome()
     except InputError as error:
         print(f"{prog}: error: {error}", file=sys.stderr)
         return 2

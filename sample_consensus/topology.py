@@ -31,12 +31,16 @@ def nonzero_spectrum(weights: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(laplacian(weights))[..., 1:]
 
 
-def validate_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
-    """Return the nonzero spectrum of a valid topology, or raise InputError naming the failed check."""
+def _matrix(weights, name: str) -> np.ndarray:
     try:
-        w = np.asarray(weights, dtype=float)
+        return np.asarray(weights, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"{name}: weights must be a matrix of numbers") from None
+
+
+def validate_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
+    """Return the nonzero spectrum of a valid topology, or raise InputError naming the failed check."""
+    w = _matrix(weights, name)
     if w.ndim != 2 or w.shape[0] != w.shape[1]:
         raise InputError(f"{name}: weights must be a square matrix (got shape {w.shape})")
     if w.shape[0] < 2:
@@ -70,6 +74,21 @@ def validate_topology(weights, region: Region, name: str = "topology") -> np.nda
             f"by {spectrum[-1] - region.lambda_max:.3g}"
         )
     return spectrum
+
+
+def active_agents(weights: np.ndarray) -> np.ndarray:
+    """The agents with at least one edge; an agent dropped from the team has none."""
+    return np.flatnonzero(np.asarray(weights).sum(axis=1) > 0)
+
+
+def validate_team_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
+    """validate_topology on the agents still in the team (a dropped agent's row and column are 0)."""
+    w = _matrix(weights, name)
+    if w.ndim == 2 and w.shape[0] == w.shape[1] and np.all(np.isfinite(w)) and w.min() >= 0:
+        active = active_agents(w)
+        if 2 <= active.size < w.shape[0]:
+            return validate_topology(w[np.ix_(active, active)], region, name)
+    return validate_topology(w, region, name)
 
 
 def random_topologies(rng: np.random.Generator, count: int, agents: int, region: Region,

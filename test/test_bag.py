@@ -20,7 +20,7 @@ from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.launch import run_in_process
 from sample_consensus.simulate import simulate
-from test_launch import processes_mentioning
+from processes import end, processes_mentioning
 
 
 @pytest.fixture(scope="module")
@@ -152,14 +152,6 @@ def _wait_for_messages(bag, count, timeout=60):
     raise AssertionError(f"the recorder did not reach {count} messages in {timeout} s")
 
 
-def _cleanup(process, marker):
-    if process.poll() is None:
-        process.kill()
-        process.wait(10)
-    for pid in processes_mentioning(marker):
-        os.kill(pid, signal.SIGKILL)
-
-
 def test_sigint_midway_leaves_a_valid_bag(tmp_path):
     out, bag = tmp_path / "out", tmp_path / "bag"
     launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag)
@@ -178,7 +170,7 @@ def test_sigint_midway_leaves_a_valid_bag(tmp_path):
         run = read_run(bag)
         assert len(run.samples) >= 30
     finally:
-        _cleanup(launcher, str(tmp_path))
+        end(launcher, str(tmp_path), interrupt=False)
 
 
 def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
@@ -200,7 +192,7 @@ def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
         stamps = {t for topic, _, msg in messages if topic == "/consensus/sample" for t in [int(msg.data[1])]}
         assert len(stamps) > 30
     finally:
-        _cleanup(launcher, str(tmp_path))
+        end(launcher, str(tmp_path), interrupt=False)
 
 
 def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
@@ -228,9 +220,5 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
         assert watch(3.0, 0.5, True, frames) == 0
         assert "run: running" in frames.getvalue() and "disagreement" in frames.getvalue()
     finally:
-        launcher.send_signal(signal.SIGINT)
-        try:
-            launcher.communicate(timeout=60)
-        finally:
-            _cleanup(launcher, str(tmp_path))
+        end(launcher, str(tmp_path))
     assert processes_mentioning(str(tmp_path)) == []

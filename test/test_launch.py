@@ -13,21 +13,8 @@ import numpy as np
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.launch import RunOptions, run, run_in_process
+from processes import processes_mentioning
 from sample_consensus.simulate import simulate
-
-
-def processes_mentioning(text: str) -> list[int]:
-    """PIDs whose command line contains ``text`` (each child's names the run's params file)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                continue
-            if text in cmdline and int(entry.name) != os.getpid():
-                found.append(int(entry.name))
-    return found
 
 
 def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):

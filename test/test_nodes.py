@@ -100,8 +100,8 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     position, velocity = expected.position[0], expected.velocity[0]
     schedule = draw_schedule(config)
     stamps = [int(s) for s in schedule.stamps_ns]
-    samples = [protocol.sample_message(k, stamps[k], stamps[min(k, 2)]) for k in range(4)]
-    others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k]) for k in range(3)]
+    samples = [protocol.sample_message(k, stamps[k], min(k, 2)) for k in range(4)]
+    others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k) for k in range(3)]
     others += [protocol.state_message(j, stamps[k], position[k, j], velocity[k, j], [0.0])
                for k in range(4) for j in range(1, 4)]
     rng = random.Random(seed)

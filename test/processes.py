@@ -1,0 +1,34 @@
+"""Finding and ending the processes a test started, by PID."""
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs whose command line contains ``text`` (each child's names the run's params file)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if text in cmdline and int(entry.name) != os.getpid():
+                found.append(int(entry.name))
+    return found
+
+
+def end(process: subprocess.Popen, marker: str, interrupt: bool = True) -> None:
+    """SIGINT the launcher (it ends its children), then SIGKILL whatever is left of the run."""
+    try:
+        if interrupt and process.poll() is None:
+            process.send_signal(signal.SIGINT)
+            process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(10)
+        for pid in processes_mentioning(marker):
+            os.kill(pid, signal.SIGKILL)

@@ -1,0 +1,257 @@
+"""Faults and hostile traffic: each case made by a foreign node or a killed process."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import UInt64MultiArray
+
+from sample_consensus import protocol
+from sample_consensus.config import from_mapping
+from sample_consensus.design import controller
+from sample_consensus.launch import run_in_process
+from sample_consensus.simulate import simulate
+from processes import end, processes_mentioning
+
+CONFIG = dict(agents=5, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0, switch_every=4, steps=60, seed=17)
+
+
+def matches_simulator(supervisor, config):
+    gain, transform = controller(config.region)
+    expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+    got = supervisor.trajectories()
+    np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+
+
+class Intruder(Node):
+    """On every sample, publishes hostile states stamped at (or near) that sample's instant."""
+
+    def __init__(self, context, name="intruder"):
+        super().__init__(name, context=context)
+        self.publisher = self.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        self.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, self.on_sample, protocol.STREAM_READER_QOS)
+        self.create_subscription(JointState, protocol.STATES_TOPIC, self.on_state, protocol.STREAM_READER_QOS)
+        self.echoed = set()
+
+    def on_sample(self, msg):
+        k, t, _ = protocol.decode_sample(msg)
+        bad = [
+            protocol.state_message(1, t, [float("nan"), 0.0], [0.0, 0.0], [0.0, 0.0]),      # NaN
+            protocol.state_message(1, t, [float("inf"), 0.0], [0.0, 0.0], [0.0, 0.0]),      # inf
+            protocol.state_message(2, t, [0.0], [0.0], [0.0]),                              # wrong axes
+            protocol.state_message(99, t, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),              # unknown agent
+            protocol.state_message(3, t + 1, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),           # not a sample
+        ]
+        not_an_agent = protocol.state_message(0, t, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+        not_an_agent.header.frame_id = "robot_0"
+        for m in [*bad, not_an_agent]:
+            self.publisher.publish(m)
+
+    def on_state(self, msg):
+        key = (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if msg.header.frame_id.startswith("agent_") and key not in self.echoed and len(msg.position) == 2 \
+                and all(np.isfinite(msg.position)):
+            self.echoed.add(key)
+            self.publisher.publish(msg)  # an exact duplicate of a real agent's sample
+
+
+def test_hostile_states_are_dropped_and_change_nothing():
+    config = from_mapping(CONFIG)
+    supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context)])
+    assert supervisor.report["outcome"] == "finished"
+    matches_simulator(supervisor, config)
+    dropped = supervisor.report["dropped_messages"]
+    assert dropped["malformed state"] >= 4 * 61 - 5        # NaN, inf, axes, unknown, robot_0 ...
+    assert dropped["state not of the current sample"] >= 61 - 5   # t_k + 1 ns, and late duplicates
+    reports = supervisor.report["agent_drops"]                     # what the agents counted
+    assert any("duplicate state=" in text for text in reports.values())
+    assert any("malformed state=" in text for text in reports.values())
+    assert any("stamp not a sample=" in text for text in reports.values())
+    events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
+    assert any(e["node"] == "intruder" and e["topic"] == "/consensus/states" for e in events)
+
+
+def test_an_impostor_node_named_like_an_agent_is_detected():
+    config = from_mapping(CONFIG)
+    supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")])
+    events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
+    assert any(e["node"] == "agent_3" and e["publishers"] == 2 for e in events)
+
+
+class TopologyInjector(Node):
+    """Publishes, under the ids the supervisor will use, topologies outside the certified region."""
+
+    def __init__(self, context, config):
+        super().__init__("injector", context=context)
+        self.publisher = self.create_publisher(Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS)
+        ring = np.roll(np.eye(config.agents), 1, axis=1)
+        too_strong = 10.0 * (ring + ring.T)          # lambda_N = 40 > lambda_max = 8
+        for topology_id in range(0, 20):
+            self.publisher.publish(protocol.topology_message(too_strong, 0, topology_id))
+
+
+def test_a_foreign_topology_outside_the_region_is_refused_by_every_agent():
+    config = from_mapping(CONFIG)
+    supervisor = run_in_process(config, timeout=60, guests=lambda context: [TopologyInjector(context, config)])
+    assert supervisor.report["outcome"] == "finished"
+    matches_simulator(supervisor, config)  # every agent kept the valid topology
+    drops = supervisor.report["agent_drops"]
+    assert {f"agent_{i}" for i in range(config.agents)} <= set(drops)
+    assert all("refused topology=" in text for text in drops.values())
+    events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
+    assert any(e["node"] == "injector" and e["topic"] == "/consensus/topology" for e in events)
+
+
+def test_two_runs_are_bit_identical():
+    config = from_mapping(CONFIG)
+    first = run_in_process(config, timeout=60).trajectories()
+    second = run_in_process(config, timeout=60).trajectories()
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key])
+
+
+# --- processes killed --------------------------------------------------------------------------
+
+def _write_config(tmp_path, steps):
+    path = tmp_path / "team.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "agents": 6, "dimensions": 1, "hmax": 1.0, "lambda_min": 0.5, "lambda_max": 8.0,
+        "switch_every": 10, "steps": steps, "seed": 4}}}))
+    return path
+
+
+def _launch(tmp_path, config, *extra):
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out),
+                                "--paced", "--time-scale", "0.01", *extra],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return process, out
+
+
+def _pid_of(marker, timeout=60):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pids = processes_mentioning(marker)
+        if pids:
+            return pids[0]
+        time.sleep(0.05)
+    raise AssertionError(f"no process with {marker!r} started")
+
+
+def _wait_until_running(out, timeout=60):
+    """Until the supervisor has started sample 0 (it logs that), and a second more."""
+    log = out / "logs" / "supervisor.log"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
+            time.sleep(1.0)
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the run did not start within {timeout} s")
+
+
+def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
+    config = _write_config(tmp_path, 3000)
+    launcher, out = _launch(tmp_path, config, "--agent-timeout", "1.0")
+    try:
+        _wait_until_running(out)
+        os.kill(_pid_of("--ids 2 "), signal.SIGKILL)
+        killed_at = time.monotonic()
+        _, stderr = launcher.communicate(timeout=60)
+        assert launcher.returncode == 1
+        assert "lost agent_2" in stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "aborted" and summary["lost_agents"] == [2]
+        (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
+        assert lost["waited_s"] < 1.0 + 0.5      # detected within agent_timeout (plus a tick)
+        assert time.monotonic() - killed_at < 30
+        assert processes_mentioning(str(tmp_path)) == []
+    finally:
+        end(launcher, str(tmp_path))
+
+
+def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
+    config = _write_config(tmp_path, 1500)
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "1.0")
+    try:
+        _wait_until_running(out)
+        os.kill(_pid_of("--ids 4 "), signal.SIGKILL)
+        _, stderr = launcher.communicate(timeout=120)
+        assert launcher.returncode == 0, stderr[-2000:]
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "finished" and summary["lost_agents"] == [4]
+        assert summary["team"] == [0, 1, 2, 3, 5]
+        (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
+        rebuilt = [e for e in summary["events"] if e["event"] == "topology rebuilt"]
+        assert rebuilt and rebuilt[0]["sample"] == lost["sample"] and rebuilt[0]["agents"] == [0, 1, 2, 3, 5]
+        assert summary["lyapunov_decreased_every_sample"] is True   # from the rebuild on, over the team
+        data = np.load(out / "trajectories.npz")
+        d = data["disagreement"][0]
+        assert d[-1] < 1e-3 * d[lost["sample"]]
+        assert np.isnan(data["position"][0, -1, 4]).all()
+        assert processes_mentioning(str(tmp_path)) == []
+    finally:
+        end(launcher, str(tmp_path))
+
+
+def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
+    config = _write_config(tmp_path, 3000)
+    out = tmp_path / "manual"
+    env = {**os.environ}
+    ros = ["--ros-args", "--params-file", str(config)]
+    supervisor = subprocess.Popen([sys.executable, "-m", "sample_consensus.supervisor", *ros, "-p", "paced:=true",
+                                   "-p", "time_scale:=0.01", "-p", f"out_dir:={out}"], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    agents = [subprocess.Popen([sys.executable, "-m", "sample_consensus.agent", "--ids", str(i), *ros,
+                                "-p", "supervisor_timeout:=2.0"], env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(6)]
+    try:
+        time.sleep(6.0)  # discovery and a few seconds of running
+        assert all(a.poll() is None for a in agents), "agents ended before the supervisor was killed"
+        supervisor.kill()
+        killed_at = time.monotonic()
+        for agent in agents:
+            agent.wait(timeout=30)
+        elapsed = time.monotonic() - killed_at
+        assert elapsed < 2.0 + 3.0          # supervisor_timeout plus the 0.5 s heartbeat and a margin
+        for agent in agents:
+            assert agent.returncode == 1
+            assert "supervisor silent for 2.0 s; holding zero input" in agent.stderr.read()
+    finally:
+        for process in [supervisor, *agents]:
+            if process.poll() is None:
+                process.kill()
+                process.wait(10)
+
+
+@pytest.mark.parametrize("change, fragment", [
+    ({"agents": 1}, "agents: must be >= 2"),
+    ({"dimensions": 4}, "dimensions: must be in 1..3"),
+    ({"hmax": 0.0}, "hmax: must be > 0.0"),
+    ({"lambda_min": 9.0}, "lambda_min must be <= lambda_max"),
+    ({"colour": "red"}, "colour: unknown key"),
+    ({"topology_file": "asym.yaml"}, "weights must be symmetric"),
+    ({"topology_file": "outside.yaml"}, "above lambda_max"),
+])
+def test_bad_config_is_refused_before_any_process_starts(tmp_path, change, fragment):
+    (tmp_path / "asym.yaml").write_text("topologies:\n  - [[0, 1, 0], [2, 0, 1], [0, 1, 0]]\n")
+    (tmp_path / "outside.yaml").write_text("topologies:\n  - [[0, 9, 9], [9, 0, 9], [9, 9, 0]]\n")
+    values = {"agents": 3, "dimensions": 1, "hmax": 1.0, "lambda_min": 0.5, "lambda_max": 8.0,
+              "switch_every": 5, "steps": 10, "seed": 1, **change}
+    config = tmp_path / "bad.yaml"
+    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and fragment in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+    assert not out.exists()  # nothing was started, nothing written

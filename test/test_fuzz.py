@@ -1,0 +1,115 @@
+"""Any input to a loader, validator or decoder gives a valid object or InputError, nothing else."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import UInt64MultiArray
+
+from sample_consensus import protocol
+from sample_consensus.config import load_config
+from sample_consensus.design import Region
+from sample_consensus.errors import InputError
+from sample_consensus.topology import load_topology_file, validate_team_topology, validate_topology
+
+REGION = Region(1.0, 0.3, 6.0)
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(
+    st.lists(st.lists(floats, min_size=0, max_size=5), min_size=0, max_size=5),
+    st.integers(1, 6).flatmap(lambda n: st.lists(st.lists(st.floats(-1, 5), min_size=n, max_size=n), min_size=n, max_size=n)),
+))
+def test_topology_validator(matrix):
+    for validate in (validate_topology, validate_team_topology):
+        try:
+            spectrum = validate(matrix, REGION)
+        except InputError:
+            continue
+        assert np.all(spectrum >= REGION.lambda_min * (1 - 1e-9)) and np.all(spectrum <= REGION.lambda_max * (1 + 1e-9))
+
+
+yaml_text = st.one_of(
+    st.text(max_size=200),
+    st.builds(lambda body: "/**:\n  ros__parameters:\n" + body, st.text(max_size=200)),
+    st.builds(lambda k, v: f"/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 1.0\n"
+                           f"    lambda_min: 0.5\n    lambda_max: 4.0\n    switch_every: 2\n    steps: 5\n    seed: 1\n"
+                           f"    {k}: {v}\n", st.sampled_from(["agents", "hmax", "gain", "topology_file", "seed", "x"]),
+              st.text(alphabet="[]{}0123456789.-e,: abc\"'", max_size=20)),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(yaml_text)
+def test_config_file_loader(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "c.yaml"
+    path.write_text(text)
+    try:
+        config = load_config(path)
+    except InputError:
+        return
+    assert config.agents >= 2 and math.isfinite(config.hmax)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=300))
+def test_topology_file_loader(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "t.yaml"
+    path.write_text(text)
+    try:
+        load_topology_file(path, 3, REGION)
+    except InputError:
+        pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(0, 2**64 - 1), max_size=6))
+def test_sample_decoder(data):
+    msg = UInt64MultiArray(data=data)
+    try:
+        k, stamp, topology = protocol.decode_sample(msg)
+    except InputError:
+        return
+    assert (k, stamp, topology) == tuple(data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=12), st.integers(0, 8), st.integers(0, 8), st.sampled_from(["64FC1", "mono8", "", "64FC2"]),
+       st.integers(0, 80), st.binary(max_size=600), st.integers(0, 1))
+def test_topology_decoder(frame, height, width, encoding, step, data, bigendian):
+    msg = Image(height=height, width=width, encoding=encoding, step=step, data=data, is_bigendian=bigendian)
+    msg.header.frame_id = frame
+    try:
+        topology_id, _, weights = protocol.decode_topology(msg, 3)
+    except InputError:
+        return
+    assert weights.shape == (3, 3) and topology_id >= 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=12), st.lists(floats, max_size=4), st.lists(floats, max_size=4),
+       st.integers(0, 2**31 - 1), st.integers(0, 999_999_999))
+def test_state_decoder(frame, position, velocity, sec, nanosec):
+    msg = JointState(position=position, velocity=velocity)
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    try:
+        index, stamp, p, v = protocol.decode_state(msg, 4, 2)
+    except InputError:
+        return
+    assert 0 <= index < 4 and len(p) == len(v) == 2 and all(map(math.isfinite, p + v))
+    assert stamp == sec * 10**9 + nanosec
+
+
+def test_a_fuzzed_agent_state_example_is_refused_clearly():
+    msg = JointState(position=[1.0, float("nan")], velocity=[0.0, 0.0])
+    msg.header.frame_id = "agent_1"
+    try:
+        protocol.decode_state(msg, 4, 2)
+    except InputError as error:
+        assert "must be finite" in str(error)
+    else:
+        raise AssertionError("a NaN state was accepted")
