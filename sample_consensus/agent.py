@@ -47,6 +47,7 @@ class AgentNode(Node):
         super().__init__(protocol.agent_name(agent_id), context=context, parameter_overrides=overrides)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
+        protocol.require_double_integrator(self.config)
         if not 0 <= self.agent_id < self.config.agents:
             raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
         self.start_timeout = protocol.declare_checked(self, "start_timeout", 120.0, float, minimum=0.0)

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
+from .models import is_double_integrator
 
 EXIT_NOT_CERTIFIED = 1
 EXIT_BAD_INPUT = 2
@@ -53,13 +54,17 @@ def _print(payload: dict, as_json: bool) -> None:
         print(f"{key:>20}: {value}")
 
 
-def _heatmap(args, gain, transform, payload: dict) -> None:
+def _heatmap(args, gain, transform, payload: dict, a=None, b=None) -> None:
     """Write the sigma_max heatmap when --plot is given."""
     from .certificate import heatmap
+    from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
     from .plots import heatmap_figure
 
     if args.plot:
-        hs, lams, values = heatmap(gain, transform, _region(args))
+        a = DOUBLE_INTEGRATOR_A if a is None else a
+        b = DOUBLE_INTEGRATOR_B if b is None else b
+        gain = np.ravel(gain)
+        hs, lams, values = heatmap(gain, transform, _region(args), a=a, b=b)
         heatmap_figure(hs, lams, values, args.plot,
                        f"K = [{gain[0]:.4g}, {gain[1]:.4g}], max on grid {values.max():.6f}")
         payload["plot"] = args.plot
@@ -68,6 +73,7 @@ def _heatmap(args, gain, transform, payload: dict) -> None:
 def cmd_design(args) -> int:
     from .certificate import certify
     from .design import design_gain
+    from .rigorous import prove_contraction
 
     region = _region(args)
     design = design_gain(region)
@@ -78,6 +84,7 @@ def cmd_design(args) -> int:
         "k1": design.k1, "k2": design.k2, "method": design.method,
         "inequalities": design.inequalities(),
         **certificate.as_dict(),
+        "rigorous": prove_contraction(design.gain, design.transform, region).certified,
         "region": {"hmax": region.hmax, "lambda_min": region.lambda_min, "lambda_max": region.lambda_max},
     }
     _heatmap(args, design.gain, design.transform, payload)
@@ -85,30 +92,112 @@ def cmd_design(args) -> int:
     return 0
 
 
-def _transform(args):
+def _transform(args, n: int = 2):
     from .design import design_gain
 
     if args.transform is None:
         return design_gain(_region(args)).transform
-    transform = np.array(args.transform, dtype=float).reshape(2, 2)
+    if len(args.transform) != n * n:
+        raise InputError(f"--transform: needs n x n = {n * n} values (got {len(args.transform)})")
+    transform = np.array(args.transform, dtype=float).reshape(n, n)
     if not np.all(np.isfinite(transform)) or abs(np.linalg.det(transform)) < 1e-12 * max(1.0, np.abs(transform).max() ** 2):
         raise InputError(f"--transform: T must be finite and invertible (got {transform.tolist()})")
     return transform
 
 
+def _system(args):
+    """(A, B) from --model and its parameters, or --A/--B for a custom model."""
+    from .models import check_system, model_matrices
+
+    if args.A is not None or args.B is not None:
+        if args.A is None or args.B is None:
+            raise InputError("--A and --B go together")
+        n = int(round(len(args.A) ** 0.5))
+        if n * n != len(args.A) or len(args.B) % n:
+            raise InputError(f"--A needs n x n values and --B n x m (got {len(args.A)} and {len(args.B)})")
+        return check_system(np.array(args.A).reshape(n, n), np.array(args.B).reshape(n, -1))
+    return model_matrices(args.model, args.damping, args.time_constant)
+
+
 def cmd_certify(args) -> int:
     from .certificate import certify
+    from .rigorous import prove_contraction
 
     region = _region(args)
+    a, b = _system(args)
+    n, m = b.shape
     gain = np.array(args.gain, dtype=float)
-    if not np.all(np.isfinite(gain)):
-        raise InputError(f"--gain: must be finite (got {gain.tolist()})")
-    transform = _transform(args)
-    certificate = certify(gain, transform, region)
-    payload = {"K": gain, "T": transform, **certificate.as_dict()}
-    _heatmap(args, gain, transform, payload)
+    if not np.all(np.isfinite(gain)) or gain.size != m * n:
+        raise InputError(f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})")
+    gain = gain.reshape(m, n)
+    if args.transform is None and n != 2:
+        raise InputError(f"--transform: needed for this model (n x n = {n * n} values)")
+    transform = _transform(args, n)
+    certificate = certify(gain, transform, region, a, b)
+    payload = {"K": gain, "T": transform, "A": a, "B": b, **certificate.as_dict()}
+    if is_double_integrator(a, b):
+        proof = prove_contraction(gain, transform, region)
+        payload["rigorous"] = {"certified": proof.certified, "failures": [list(f) for f in proof.failures]}
+    _heatmap(args, gain, transform, payload, a, b)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
+
+
+def cmd_synthesize(args) -> int:
+    from .certificate import certify
+    from .design import design_gain
+    from .rigorous import prove_contraction
+    from .synthesis import synthesize
+
+    region = _region(args)
+    a, b = _system(args)
+    result = synthesize(region, a, b)
+    payload = {"K": result.gain, "T": result.transform, "certified_rate": result.verification.certified_rate,
+               "sdp_rate": result.design_rate, "margin": result.margin, "certified": result.verification.certified,
+               "sdp_grid_points": result.grid_points, "verification_grid_points": result.verification.grid_points,
+               "sigma_max_at_hmax": result.verification.sigma_max_at_hmax}
+    if is_double_integrator(a, b):
+        proof = prove_contraction(result.gain, result.transform, region)
+        payload["rigorous"] = {"certified": proof.certified, "failures": [list(f) for f in proof.failures]}
+        paper = design_gain(region)
+        paper_rate = certify(paper.gain, paper.transform, region).certified_rate
+        payload["paper_design"] = {"K": paper.gain, "certified_rate": paper_rate,
+                                   "ratio": result.verification.certified_rate / paper_rate}
+    if args.compare:
+        payload["comparison"] = _compare_on_schedules(args, region, result)
+    _print(payload, args.json)
+    return 0 if result.verification.certified else EXIT_NOT_CERTIFIED
+
+
+def _compare_on_schedules(args, region, result) -> dict:
+    """Simulate the paper's design and the synthesised gain on the same schedules; draw both."""
+    from .config import load_config
+    from .design import design_gain
+    from .plots import comparison_figure
+    from .simulate import simulate
+
+    config = load_config(args.compare)
+    if (config.hmax, config.lambda_min, config.lambda_max) != (region.hmax, region.lambda_min, region.lambda_max):
+        raise InputError(f"--compare: {args.compare} is for another region than the flags")
+    paper = design_gain(region)
+    runs = {}
+    for name, gain, transform in (("paper", paper.gain, paper.transform),
+                                  ("synthesised", result.gain[0], result.transform)):
+        runs[name] = simulate(config, gain, transform, runs=args.runs)
+    out = {}
+    for name, run in runs.items():
+        below = run.disagreement < 1e-3
+        first = np.where(below.any(axis=1), below.argmax(axis=1), -1)
+        t = np.concatenate([np.zeros((args.runs, 1)), np.cumsum(run.h, axis=1)], axis=1)
+        reached = first >= 0
+        out[name] = {"median_final_disagreement": float(np.median(run.disagreement[:, -1])),
+                     "runs_below_1e-3": int(reached.sum()),
+                     "median_time_to_1e-3_s": float(np.median(t[reached, first[reached]])) if reached.any() else None}
+    if args.plot:
+        comparison_figure({k: (v.disagreement, v.h) for k, v in runs.items()}, args.plot,
+                          f"{args.runs} runs of {Path(args.compare).name}, same schedules")
+        out["plot"] = args.plot
+    return out
 
 
 def _load(args):
@@ -121,36 +210,44 @@ def cmd_simulate(args) -> int:
     from tqdm import tqdm
 
     from .certificate import certify
-    from .design import controller
-    from .plots import disagreement_figure
-    from .simulate import simulate
+    from .controller import resolve_controller
+    from .plots import disagreement_figure, lyapunov_figure
+    from .simulate import simulate, simulate_linear
 
     config = _load(args)
     if args.runs < 1:
         raise InputError(f"--runs: must be >= 1 (got {args.runs})")
-    gain, transform = controller(config.region, config.gain)
-    certificate = certify(gain, transform, config.region)
+    a, b, gain, transform = resolve_controller(config)
+    certificate = certify(gain, transform, config.region, a, b)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=config.steps, desc="samples", unit="step", disable=None, file=sys.stderr) as bar:
-        result = simulate(config, gain, transform, runs=args.runs, save_trajectories=args.save_trajectories,
-                          progress=lambda k: bar.update(1))
-    disagreement_figure(result.disagreement, gain, out / "disagreement.png")
+    if config.double_integrator:
+        with tqdm(total=config.steps, desc="samples", unit="step", disable=None, file=sys.stderr) as bar:
+            result = simulate(config, gain[0], transform, runs=args.runs, save_trajectories=args.save_trajectories,
+                              progress=lambda k: bar.update(1))
+    else:
+        result = simulate_linear(config, a, b, gain, transform, runs=args.runs, save_trajectories=args.save_trajectories)
+    disagreement_figure(result.disagreement, np.ravel(gain), out / "disagreement.png")
+    lyapunov_figure(result.lyapunov, result.h, certificate.certified_rate, out / "lyapunov.png")
     lyapunov_ratio = result.lyapunov[:, 1:] / result.lyapunov[:, :-1]
+    t = np.concatenate([np.zeros((args.runs, 1)), np.cumsum(result.h, axis=1)], axis=1)
+    bound_held = bool(np.all(result.lyapunov <= result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)))
     summary = {
-        "config": config.parameters(), "runs": args.runs, "K": gain, "T": transform,
+        "config": config.parameters(), "runs": args.runs, "K": gain, "T": transform, "A": a, "B": b,
         "certified": certificate.certified, "certified_rate": certificate.certified_rate,
         "final_disagreement": {"max": result.disagreement[:, -1].max(), "median": float(np.median(result.disagreement[:, -1]))},
         "initial_disagreement": {"max": result.disagreement[:, 0].max()},
         "lyapunov_decreased_every_sample": bool((lyapunov_ratio < 1).all()),
         "largest_lyapunov_ratio": lyapunov_ratio.max(),
+        "rate_bound_held": bound_held,
         "version": __version__,
     }
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
     if args.save_trajectories:
         np.savez_compressed(out / "trajectories.npz", **result.trajectories())
     print(f"final disagreement (max over {args.runs} runs): {summary['final_disagreement']['max']:.3e}; "
-          f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
+          f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; "
+          f"V <= V0 exp(-{certificate.certified_rate:.4g} t): {bound_held}; wrote {out}")
     return 0
 
 
@@ -162,7 +259,9 @@ def cmd_run(args) -> int:
     config = _load(args)
     from .certificate import certify
     from .design import controller
+    from .protocol import require_double_integrator
 
+    require_double_integrator(config)
     gain, transform = controller(config.region, config.gain)
     if not certify(gain, transform, config.region).certified:
         raise InputError(f"gain {gain.tolist()} is not certified for the region; refusing to run")
@@ -263,12 +362,30 @@ def build_parser() -> argparse.ArgumentParser:
     region_flags(p)
     p.set_defaults(func=cmd_design)
 
+    def model_flags(p):
+        from .models import MODELS
+
+        p.add_argument("--model", choices=[m for m in MODELS if m != "custom"], default="double_integrator")
+        p.add_argument("--damping", type=float, default=0.5, help="1/s, damped_double_integrator")
+        p.add_argument("--time-constant", type=float, default=0.5, help="s, vehicle actuator lag")
+        p.add_argument("--A", type=float, nargs="+", help="a custom model's A, row by row (n x n)")
+        p.add_argument("--B", type=float, nargs="+", help="a custom model's B, row by row (n x m)")
+
     p = sub.add_parser("certify", help="check a gain over a region (exit 0 certified, 1 not)")
-    p.add_argument("--gain", type=float, nargs=2, metavar=("KP", "KV"), required=True)
-    p.add_argument("--transform", type=float, nargs=4, metavar=("T11", "T12", "T21", "T22"),
-                   help="the transformation T (default: Algorithm 1's T for the region)")
+    p.add_argument("--gain", type=float, nargs="+", metavar="K", required=True,
+                   help="K row by row (the double integrator: KP KV)")
+    p.add_argument("--transform", type=float, nargs="+", metavar="T",
+                   help="T row by row (default for the double integrator: Algorithm 1's T for the region)")
     region_flags(p)
+    model_flags(p)
     p.set_defaults(func=cmd_certify)
+
+    p = sub.add_parser("synthesize", help="K and T maximising the certified rate (an SDP), verified densely")
+    region_flags(p)
+    model_flags(p)
+    p.add_argument("--compare", metavar="CONFIG", help="simulate the paper's design and the result on this config's schedules")
+    p.add_argument("--runs", type=int, default=20, help="runs for --compare")
+    p.set_defaults(func=cmd_synthesize)
 
     def experiment_flags(p, out_required=True):
         p.add_argument("config", help="ROS 2 parameter file (see config/)")

@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
 from .design import Region
 from .errors import InputError
+from .models import MODELS, model_matrices
 from .topology import load_topology_file
 from .yamlfile import read_yaml
 
@@ -41,8 +43,24 @@ class ExperimentConfig:
     initial_position_spread: float = 1.0   # m, positions uniform in [-spread, spread]
     initial_velocity_spread: float = 1.0   # m/s
     tolerance: float = 0.0   # stop once the disagreement is below this (0: run every step)
-    gain: tuple = ()         # (k_position, k_velocity); empty: Algorithm 1's design
+    gain: tuple = ()         # K row by row (m x n); empty: Algorithm 1's design (or a synthesis)
+    model: str = "double_integrator"   # per-axis dynamics, see models.py
+    damping: float = 0.5     # 1/s, damped_double_integrator
+    time_constant: float = 0.5  # s, vehicle actuator lag
+    A: tuple = ()            # custom model: A row by row (n x n)
+    B: tuple = ()            # custom model: B row by row (n x m)
+    transform: tuple = ()    # T row by row (n x n), the certificate's coordinates; empty: Algorithm 1's
     base_dir: str = field(default="", compare=False)  # resolves a relative topology_file
+
+    @property
+    def double_integrator(self) -> bool:
+        return self.model == "double_integrator"
+
+    def system(self):
+        """(A, B) of the model, checked."""
+        a = np.array(self.A).reshape(_square(len(self.A)), -1) if self.A else None
+        b = np.array(self.B).reshape(a.shape[0], -1) if self.B and a is not None else None
+        return model_matrices(self.model, self.damping, self.time_constant, a, b)
 
     @property
     def region(self) -> Region:
@@ -63,7 +81,8 @@ class ExperimentConfig:
     def parameters(self) -> dict[str, Any]:
         """The config as ROS parameter values (the topology file as an absolute path)."""
         values = {key: getattr(self, key) for key in KEYS}
-        values["gain"] = [float(v) for v in self.gain]
+        for key in ("gain", "A", "B", "transform"):
+            values[key] = [float(v) for v in getattr(self, key)]
         path = self.topology_path()
         values["topology_file"] = str(path.resolve()) if path else ""
         return values
@@ -73,7 +92,9 @@ class ExperimentConfig:
 
 
 REQUIRED = ("agents", "dimensions", "hmax", "lambda_min", "lambda_max", "switch_every", "steps", "seed")
-OPTIONAL = ("topology_file", "initial_position_spread", "initial_velocity_spread", "tolerance", "gain")
+OPTIONAL = ("topology_file", "initial_position_spread", "initial_velocity_spread", "tolerance", "gain",
+            "model", "damping", "time_constant", "A", "B", "transform")
+MATRICES = ("gain", "A", "B", "transform")
 KEYS = REQUIRED + OPTIONAL
 
 
@@ -107,9 +128,23 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     missing = [key for key in REQUIRED if key not in values]
     if missing:
         raise InputError(f"{missing[0]}: required key is missing")
-    gain = values.get("gain", ())
-    if not isinstance(gain, (list, tuple, np.ndarray)) or len(gain) not in (0, 2):
-        raise InputError(f"gain: must be empty or [k_position, k_velocity] (got {gain!r})")
+    matrices = {}
+    for key in MATRICES:
+        value = values.get(key, ())
+        if not isinstance(value, (list, tuple, np.ndarray)):
+            raise InputError(f"{key}: must be a list of numbers, row by row (got {value!r})")
+        matrices[key] = tuple(_real(f"{key}[{i}]", v) for i, v in enumerate(value))
+    model = values.get("model", "double_integrator")
+    if model not in MODELS:
+        raise InputError(f"model: must be one of {', '.join(MODELS)} (got {model!r})")
+    if model == "double_integrator" and len(matrices["gain"]) not in (0, 2):
+        raise InputError(f"gain: must be empty or [k_position, k_velocity] (got {list(matrices['gain'])})")
+    if model == "custom" and not (matrices["A"] and matrices["B"]):
+        raise InputError("A, B: the custom model needs both, row by row")
+    if matrices["A"] and _square(len(matrices["A"])) ** 2 != len(matrices["A"]):
+        raise InputError(f"A: must have n x n entries (got {len(matrices['A'])})")
+    if matrices["B"] and matrices["A"] and len(matrices["B"]) % _square(len(matrices["A"])):
+        raise InputError(f"B: must have n x m entries for n = {_square(len(matrices['A']))} (got {len(matrices['B'])})")
     topology_file = values.get("topology_file", "")
     if not isinstance(topology_file, str):
         raise InputError(f"topology_file: must be a path string (got {topology_file!r})")
@@ -126,13 +161,20 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         initial_position_spread=_real("initial_position_spread", values.get("initial_position_spread", 1.0), 0.0),
         initial_velocity_spread=_real("initial_velocity_spread", values.get("initial_velocity_spread", 1.0), 0.0),
         tolerance=_real("tolerance", values.get("tolerance", 0.0), 0.0),
-        gain=tuple(_real(f"gain[{i}]", v) for i, v in enumerate(gain)),
+        model=model,
+        damping=_real("damping", values.get("damping", 0.5)),
+        time_constant=_real("time_constant", values.get("time_constant", 0.5), 0.0, strict=True),
         base_dir=str(base_dir),
+        **matrices,
     )
     Region(config.hmax, config.lambda_min, config.lambda_max)  # raises if the interval is inverted
     if config.hmax * 1e9 < 2:
         raise InputError(f"hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got {config.hmax})")
     return config
+
+
+def _square(count: int) -> int:
+    return int(round(math.sqrt(count)))
 
 
 def parameter_section(document: Any, source: str) -> Mapping[str, Any]:

@@ -71,3 +71,38 @@ def recorded_run_figure(stamps_ns: np.ndarray, position: np.ndarray, disagreemen
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def lyapunov_figure(lyapunov: np.ndarray, h: np.ndarray, rate: float, path: str | Path) -> None:
+    """V(t_k) / V(0) of every run against t_k, under the certified bound exp(-alpha t)."""
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    t = np.concatenate([np.zeros((len(h), 1)), np.cumsum(h, axis=1)], axis=1)
+    for run_t, run_v in zip(t, lyapunov, strict=True):
+        ax.semilogy(run_t, run_v / run_v[0], linewidth=0.6, alpha=0.6)
+    span = np.linspace(0.0, t.max(), 200)
+    ax.semilogy(span, np.exp(-rate * span), "k--", linewidth=1.5, label=rf"certified bound $e^{{-{rate:.4g} t}}$")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$V(x(t_k)) / V(x(0))$")
+    ax.legend()
+    ax.grid(True, which="both", linewidth=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def comparison_figure(runs: dict, path: str | Path, title: str) -> None:
+    """Median and 10-90 % band of the disagreement against t for each gain, same schedules."""
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    for name, (disagreement, h) in runs.items():
+        t = np.concatenate([[0.0], np.median(np.cumsum(h, axis=1), axis=0)])
+        low, mid, high = np.percentile(disagreement, [10, 50, 90], axis=0)
+        ax.semilogy(t, mid, label=name)
+        ax.fill_between(t, low, high, alpha=0.25)
+    ax.set_xlabel("t [s] (median over runs)")
+    ax.set_ylabel(r"$\max_{ij} |x_i - x_j|_\infty$")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, which="both", linewidth=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -40,7 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
-from .config import KEYS, ExperimentConfig, from_mapping
+from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
 
@@ -234,7 +234,7 @@ def declare_experiment(node: Node) -> ExperimentConfig:
     for key in KEYS:
         value = node.declare_parameter(key, descriptor=ParameterDescriptor(dynamic_typing=True)).value
         if value is not None:
-            values[key] = list(value) if key == "gain" else value
+            values[key] = list(value) if key in MATRICES else value
     if values.get("topology_file"):
         values["topology_file"] = str(resolve_shared_file(values["topology_file"]))
     return from_mapping(values)
@@ -250,6 +250,12 @@ def declare_checked(node: Node, name: str, default, kind: type, minimum: float |
     if minimum is not None and value < minimum:
         raise InputError(f"{name}: must be >= {minimum} (got {value})")
     return value
+
+
+def require_double_integrator(config: ExperimentConfig) -> None:
+    """The messages carry position and velocity per axis: the nodes run the double integrator."""
+    if not config.double_integrator:
+        raise InputError(f"model: the nodes run the double integrator; {config.model!r} runs in `simulate`")
 
 
 def resolve_shared_file(path: str) -> Path:

@@ -49,13 +49,63 @@ class SimulationResult:
     weights: np.ndarray | None = None    # (runs, topologies, agents, agents)
     position: np.ndarray | None = None   # (runs, steps + 1, agents, dimensions) m
     velocity: np.ndarray | None = None   # m/s
+    state: np.ndarray | None = None      # (runs, steps + 1, agents, dimensions, n), models other than the DI
 
     def trajectories(self) -> dict[str, np.ndarray]:
-        return {
-            "h": self.h, "position": self.position, "velocity": self.velocity,
+        arrays = {
+            "h": self.h, "position": self.position, "velocity": self.velocity, "state": self.state,
             "weights": self.weights, "topology_index": self.topology_index,
             "disagreement": self.disagreement, "lyapunov": self.lyapunov,
         }
+        return {key: value for key, value in arrays.items() if value is not None}
+
+
+def simulate_linear(config: ExperimentConfig, a, b, gain, transform, runs: int = 1, save_trajectories: bool = False,
+                    file_topologies: np.ndarray | None = None) -> SimulationResult:
+    """Any linear model (A, B) per axis: state (runs, agents, dimensions, n), u = -L (x K^T).
+
+    Each step takes F(h), G(h) from one batched matrix exponential (``zoh``). The double
+    integrator has its own faster path, ``simulate``, which this one reproduces (a test).
+    """
+    from .dynamics import zoh
+
+    a, b, gain = np.asarray(a, float), np.asarray(b, float), np.atleast_2d(gain)
+    n = a.shape[0]
+    schedules = draw_runs(config, runs, file_topologies)
+    h = seconds(np.stack([s.h_ns for s in schedules]))
+    topology_index = np.stack([s.topology_index for s in schedules])
+    rng_states = [initial_state(config, run) for run in range(runs)]
+    state = np.zeros((runs, config.agents, config.dimensions, n))
+    state[..., 0] = np.stack([p for p, _ in rng_states])
+    if n > 1:
+        state[..., 1] = np.stack([v for _, v in rng_states])
+    t_inv = np.linalg.inv(transform)
+
+    def records(x):
+        spread = (x.max(axis=1) - x.min(axis=1)).reshape(runs, -1).max(axis=1)
+        e = (x - x.mean(axis=1, keepdims=True)) @ t_inv.T
+        return spread, np.sqrt((e * e).sum(axis=(1, 2, 3)))
+
+    record_d, record_v = np.empty((runs, config.steps + 1)), np.empty((runs, config.steps + 1))
+    record_d[:, 0], record_v[:, 0] = records(state)
+    trajectory = [state] if save_trajectories else None
+    in_force = None
+    for k in range(config.steps):
+        if in_force is None or np.any(topology_index[:, k] != topology_index[:, k - 1]):
+            in_force = laplacian(np.stack([s.weights[s.topology_index[k]] for s in schedules]))
+        f, g = zoh(a, b, h[:, k])                                     # (runs, n, n), (runs, n, m)
+        u = -np.einsum("rij,rjdm->ridm", in_force, state @ gain.T)    # (runs, agents, dims, m)
+        state = state @ np.swapaxes(f, -1, -2)[:, None] + u @ np.swapaxes(g, -1, -2)[:, None]
+        record_d[:, k + 1], record_v[:, k + 1] = records(state)
+        if save_trajectories:
+            trajectory.append(state)
+    result = SimulationResult(h, record_d, record_v, topology_index)
+    if save_trajectories:
+        result.weights = np.stack([s.weights for s in schedules])
+        result.state = np.stack(trajectory, axis=1)
+        result.position = result.state[..., 0]
+        result.velocity = result.state[..., 1] if n > 1 else None
+    return result
 
 
 def draw_runs(config: ExperimentConfig, runs: int, file_topologies: np.ndarray | None = None) -> list[Schedule]:

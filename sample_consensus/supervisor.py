@@ -45,6 +45,7 @@ class SupervisorNode(Node):
     def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "supervisor"):
         super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
         self.config = protocol.declare_experiment(self)
+        protocol.require_double_integrator(self.config)
         self.paced = protocol.declare_checked(self, "paced", False, bool)
         self.time_scale = protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)

@@ -1,0 +1,37 @@
+"""The gain and the certificate's coordinates for a config, whatever the agents' model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ExperimentConfig
+from .design import controller
+from .errors import InputError
+
+
+def resolve_controller(config: ExperimentConfig):
+    """(A, B, K (m x n), T (n x n)) for ``config``.
+
+    Double integrator: Algorithm 1's design, or the given gain, in Algorithm 1's T unless a
+    transform is given. Other models: the given gain and transform, or a synthesis (synthesis.py).
+    """
+    a, b = config.system()
+    n, m = b.shape
+    if config.double_integrator:
+        gain, transform = controller(config.region, config.gain)
+        if config.transform:
+            transform = np.array(config.transform).reshape(2, 2)
+        return a, b, np.asarray(gain).reshape(1, 2), transform
+    if not config.gain:
+        from .synthesis import synthesize
+
+        result = synthesize(config.region, a, b)
+        return a, b, result.gain, result.transform
+    if len(config.gain) != m * n:
+        raise InputError(f"gain: the {config.model} model needs m x n = {m} x {n} entries (got {len(config.gain)})")
+    if len(config.transform) != n * n:
+        raise InputError(f"transform: a given gain needs T, n x n = {n} x {n} entries (got {len(config.transform)})")
+    transform = np.array(config.transform).reshape(n, n)
+    if abs(np.linalg.det(transform)) < 1e-12:
+        raise InputError("transform: T must be invertible")
+    return a, b, np.array(config.gain).reshape(m, n), transform

@@ -1,0 +1,95 @@
+"""Gain synthesis: K and T (through Q = T T^T) that maximise the certified rate.
+
+sigma_max(T^-1 S T) <= rho  <=>  (S Q)^T Q^-1 (S Q) <= rho^2 Q  <=>
+    [[rho^2 Q, (F Q - lambda G Y)^T], [F Q - lambda G Y, Q]] >= 0      with Y = K Q,
+an LMI in (Q, Y) for fixed rho. Affine in lambda, so the two endpoints of [lambda_min,
+lambda_max] are exact; h runs over a grid of (0, hmax] with rho = exp(-alpha h), and the
+h -> 0 limit is the Lyapunov LMI (A - lambda B K) Q + Q (A - lambda B K)^T <= -2 alpha Q.
+The largest feasible alpha is found by bisection (each step one SDP, solved by Clarabel), and
+the result is then verified independently by the certificate on a much denser grid.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .certificate import Certificate, certify, h_grid
+from .design import Region
+from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Synthesis:
+    gain: np.ndarray          # K (m x n)
+    transform: np.ndarray     # T (n x n), Q = T T^T
+    design_rate: float        # the alpha the SDP certified on its grid
+    verification: Certificate  # the independent dense-grid check
+    grid_points: int
+
+    @property
+    def margin(self) -> float:
+        """How far the dense check stays below 1 in the contraction factor, relative to the rate."""
+        return self.verification.certified_rate - self.design_rate
+
+
+def _feasible(alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str):
+    import cvxpy as cp
+
+    n, m = b.shape
+    q = cp.Variable((n, n), symmetric=True)
+    y = cp.Variable((m, n))
+    constraints = [q >> np.eye(n)]
+    f, g = zoh(a, b, hs)
+    for lam in (region.lambda_min, region.lambda_max):
+        for k, h in enumerate(hs):
+            sq = f[k] @ q - lam * g[k] @ y
+            rho2 = float(np.exp(-2.0 * alpha * h))
+            block = cp.bmat([[rho2 * q, sq.T], [sq, q]])
+            constraints.append(0.5 * (block + block.T) >> 0)
+        closed = a @ q - lam * b @ y
+        lyap = closed + closed.T + 2.0 * alpha * q
+        constraints.append(0.5 * (lyap + lyap.T) << 0)
+    problem = cp.Problem(cp.Minimize(cp.trace(q)), constraints)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # 'optimal_inaccurate' is judged by the dense verification
+            problem.solve(solver=solver)
+    except cp.error.SolverError:
+        return None
+    if problem.status not in ("optimal", "optimal_inaccurate") or q.value is None:
+        return None
+    return q.value, y.value
+
+
+def synthesize(region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B, grid_points: int = 40,
+               iterations: int = 14, solver: str = "CLARABEL") -> Synthesis:
+    """Bisection on alpha over SDPs in (Q, Y); K = Y Q^-1, T = chol(Q)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    hs = h_grid(region.hmax, grid_points)
+    hs = hs[hs >= region.hmax * 1e-3]
+    best = _feasible(0.0, hs, region, a, b, solver)
+    if best is None:
+        raise InputError(f"no gain makes sigma_max(T^-1 S T) <= 1 on the grid for {region}: the region is too wide")
+    low, high = 0.0, 1.0
+    while _feasible(high, hs, region, a, b, solver) is not None and high < 1e6:
+        low, high = high, 2.0 * high
+    for _ in range(iterations):
+        mid = 0.5 * (low + high)
+        found = _feasible(mid, hs, region, a, b, solver)
+        if found is None:
+            high = mid
+        else:
+            low, best = mid, found
+    # back off a little so the certificate holds strictly between the SDP's grid points
+    alpha = 0.98 * low
+    solution = _feasible(alpha, hs, region, a, b, solver) or best
+    q, y = solution
+    q = 0.5 * (q + q.T)
+    gain = y @ np.linalg.inv(q)
+    transform = np.linalg.cholesky(q)
+    verification = certify(gain, transform, region, a, b, points=4000)
+    return Synthesis(gain, transform, alpha, verification, len(hs))
