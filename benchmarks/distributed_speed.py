@@ -1,6 +1,6 @@
 """Samples per second of the distributed system, next to the reference simulator on the same work.
 
-    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000] [--only 5,10]
+    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000] [--only 5,10] [--namespaces]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, and Example 2 (N = 100, ten agents per
@@ -9,6 +9,7 @@ discovery. The simulator row is one run of the same config and seed, timed in th
 """
 
 import argparse
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -28,11 +29,47 @@ def simulator_rate(config) -> float:
     return (config.steps + 1) / (time.perf_counter() - start)
 
 
+def across_namespaces(steps: int) -> None:
+    """Six agents over three routed network namespaces (UDP, static peers) against the same six
+    on one host, UDP and then the default transports. Needs root; skipped with the reason if not."""
+    import os
+    import subprocess
+    import sys
+
+    from sample_consensus.netns import in_namespace, namespaces_supported, routed_hosts
+
+    refused = namespaces_supported()
+    if refused:
+        print(f"across namespaces: skipped ({refused})")
+        return
+    shares = [("--skip-agents", "2,3,4,5"), ("--only-agents", "2,3"), ("--only-agents", "4,5")]
+    base = [sys.executable, "-m", "sample_consensus.cli", "run", str(EXAMPLE_2), "--agents", "6", "--steps", str(steps)]
+    with tempfile.TemporaryDirectory() as out, routed_hosts(3, f"scb{os.getpid() % 10000}") as hosts:
+        processes = []
+        for index, ((namespace, _), (flag, ids)) in enumerate(zip(hosts, shares, strict=True)):
+            peers = ";".join(address for j, (_, address) in enumerate(hosts) if j != index)
+            argv = [*base, "--domain-id", "77", "--transport", "udp", "--discovery-range", "SUBNET",
+                    "--static-peers", peers, flag, ids, "--out", f"{out}/host{index}"]
+            processes.append(subprocess.Popen(in_namespace(namespace, argv), stdout=subprocess.DEVNULL,
+                                              stderr=subprocess.DEVNULL))
+        for process in processes:
+            process.wait(timeout=600)
+        spread = json.loads(Path(f"{out}/host0/summary.json").read_text())["samples_per_second"]
+    config = load_config(EXAMPLE_2, agents=6, steps=steps)
+    rates = {}
+    for transport in ("udp", "default"):
+        with tempfile.TemporaryDirectory() as out:
+            rates[transport] = run(config, RunOptions(out=Path(out), transport=transport))["samples_per_second"]
+    print(f"6 agents over 3 namespaces (UDP): {spread:.1f} samples/s; on one host: {rates['udp']:.1f} (UDP), "
+          f"{rates['default']:.1f} (shared memory); spread / one host (UDP): {spread / rates['udp']:.2f}")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--example2-steps", type=int, default=1000)
     parser.add_argument("--only", help="comma-separated subset of 5,10,20,100")
+    parser.add_argument("--namespaces", action="store_true", help="also time 6 agents over 3 network namespaces (root)")
     args = parser.parse_args()
     cases = [(5, 1, args.steps), (10, 1, args.steps), (20, 1, args.steps), (100, 10, args.example2_steps)]
     if args.only:
@@ -48,6 +85,8 @@ def main():
         print(f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} {rate:>9.1f} "
               f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} {reference / rate:>6.0f}x", flush=True)
     print("targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 samples) < 120 s total")
+    if args.namespaces:
+        across_namespaces(args.steps)
 
 
 if __name__ == "__main__":

@@ -173,6 +173,18 @@ class AgentNode(Node):
             self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
         self.current = (k, stamp_ns, topology_id)
 
+    def _route_around(self, missing: list[int]) -> bool:
+        """Blocked on neighbours that a newer topology (a later sample re-issued after a drop) has
+        removed from the team: compute this input with that topology instead. True if so."""
+        k, stamp_ns, topology_id = self.current
+        for _, _, newer in self.pending_samples:
+            if newer > topology_id and newer in self.rows:
+                row = self.rows[newer][0][0]
+                if all(row[j] == 0 for j in missing) and row.any():
+                    self.current = (k, stamp_ns, newer)
+                    return True
+        return False
+
     def _advance(self) -> None:
         """Take every step the messages received so far allow."""
         while not self.finished:
@@ -197,8 +209,11 @@ class AgentNode(Node):
                 return
             states = self.neighbour_states.setdefault(stamp_ns, {})
             states[self.agent_id] = (self.position, self.velocity)
-            if not all(j in states for j in neighbours):
-                return
+            missing = [j for j in neighbours if j not in states]
+            if missing:
+                if not self._route_around(missing):
+                    return
+                continue
             position = np.zeros((self.config.agents, self.config.dimensions))
             velocity = np.zeros_like(position)
             for j in neighbours:
@@ -215,7 +230,8 @@ class AgentHost(Node):
     Before the start it reports, for each agent, that its host's readers have matched every
     publisher they need and how many readers its own state publisher has matched; the supervisor
     starts once every match exists on both sides (a reliable volatile writer sends nothing to a
-    reader it has not matched yet). After the start it watches the supervisor: nothing from it
+    reader it has not matched yet). After the start it says every 0.5 s that its agents are alive,
+    and watches the supervisor: nothing from it
     (samples, or the run status it repeats every 0.5 s) for ``supervisor_timeout`` seconds, and
     every agent holds zero input, reports it and stops; no first sample within ``start_timeout``
     seconds stops them too.
@@ -240,10 +256,19 @@ class AgentHost(Node):
         self.run_subscription = self.create_subscription(
             DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
         self.watch_timer = self.create_timer(0.02, self._watch)
+        self.heartbeat_timer = self.create_timer(0.5, self._heartbeat)
 
     @property
     def done(self) -> bool:
         return all(agent.finished for agent in self.agents)
+
+    def _heartbeat(self) -> None:
+        """Every 0.5 s after the start: alive, so an agent blocked on a lost neighbour is not taken
+        for lost itself."""
+        if self.started:
+            for agent in self.agents:
+                if not agent.finished:
+                    agent.publish_status("running")
 
     def _watch(self) -> None:
         now = time.monotonic()

@@ -251,16 +251,37 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _id_list(text: str, flag: str, agents: int) -> list[int]:
+    try:
+        ids = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        raise InputError(f"{flag}: must be comma-separated agent ids (got {text!r})") from None
+    if not ids or ids[0] < 0 or ids[-1] >= agents:
+        raise InputError(f"{flag}: ids must be in 0..{agents - 1} (got {text!r})")
+    return ids
+
+
+def _agents_here(args, config) -> tuple[list[int], bool]:
+    """Which agents this host runs, and whether it runs the supervisor (several hosts: one each)."""
+    if args.only_agents and args.skip_agents:
+        raise InputError("--only-agents and --skip-agents: give one of them")
+    if args.only_agents:
+        return _id_list(args.only_agents, "--only-agents", config.agents), False
+    if args.skip_agents:
+        skipped = set(_id_list(args.skip_agents, "--skip-agents", config.agents))
+        return [i for i in range(config.agents) if i not in skipped], True
+    return list(range(config.agents)), True
+
+
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from .launch import RunOptions, run
-
-    config = _load(args)
     from .certificate import certify
     from .design import controller
+    from .launch import RunOptions, run
     from .protocol import require_double_integrator
 
+    config = _load(args)
     require_double_integrator(config)
     gain, transform = controller(config.region, config.gain)
     if not certify(gain, transform, config.region).certified:
@@ -270,18 +291,22 @@ def cmd_run(args) -> int:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
     if not args.agent_timeout > 0:
         raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
+    agent_ids, supervisor_here = _agents_here(args, config)
+    if (args.only_agents or args.skip_agents) and args.domain_id is None:
+        raise InputError("--domain-id: every host of a run must use the same one; give it")
     out = Path(args.out or Path("runs") / Path(args.config).stem)
+    options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
+                         time_scale=args.time_scale, domain_id=args.domain_id, discovery_range=args.discovery_range,
+                         record=Path(args.record) if args.record else None, on_agent_loss=args.on_agent_loss,
+                         agent_timeout=args.agent_timeout, agent_ids=agent_ids, supervisor=supervisor_here,
+                         static_peers=args.static_peers, transport=args.transport)
     with tqdm(total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr) as bar:
         def progress(record):
             bar.n = record["progress"]
             bar.set_postfix(disagreement=f"{record['disagreement']:.3e}", V=f"{record['lyapunov']:.3e}", refresh=False)
             bar.refresh()
 
-        options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
-                             time_scale=args.time_scale, domain_id=args.domain_id,
-                             discovery_range=args.discovery_range, progress=progress,
-                             record=Path(args.record) if args.record else None,
-                             on_agent_loss=args.on_agent_loss, agent_timeout=args.agent_timeout)
+        options.progress = progress
         try:
             summary = run(config, options)
         except RuntimeError as error:
@@ -291,6 +316,9 @@ def cmd_run(args) -> int:
     for event in summary.get("events", []):
         print(f"sample {event['sample']}: {event['event']}: "
               + ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("sample", "event")), file=sys.stderr)
+    if not supervisor_here:
+        print(f"agents {', '.join(map(str, agent_ids))} finished; the supervisor's host has the report; wrote {out}")
+        return 0
     print(f"{summary['samples']} samples in {summary['wall_time_s']:.2f} s ({summary['samples_per_second']:.0f}/s) "
           f"over {summary['launcher']['processes']} processes; final disagreement {summary['final_disagreement']:.3e}; "
           f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
@@ -412,6 +440,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--on-agent-loss", choices=["abort", "drop"], default="abort",
                    help="a lost agent aborts the run (default), or leaves the team and the rest go on")
     p.add_argument("--agent-timeout", type=float, default=2.0, help="s without an agent's state before it is lost")
+    p.add_argument("--only-agents", metavar="IDS", help="this host runs only these agents (another runs the supervisor)")
+    p.add_argument("--skip-agents", metavar="IDS", help="this host runs the supervisor and all agents but these")
+    p.add_argument("--static-peers", metavar="ADDRESSES", help="ROS_STATIC_PEERS, ';'-separated: the other hosts")
+    p.add_argument("--transport", choices=["default", "udp"], default="default",
+                   help="udp: no shared memory, every message over the network (several hosts)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("analyze", help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)")

@@ -53,6 +53,10 @@ class RunOptions:
     on_agent_loss: str = "abort"         # or "drop"
     agent_timeout: float = 2.0           # s without an agent's state before it is lost
     supervisor_timeout: float = 3.0      # s of silence before agents give up on the supervisor
+    agent_ids: list | None = None        # the agents this host runs (None: all)
+    supervisor: bool = True              # whether this host runs the supervisor
+    static_peers: str | None = None      # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
+    transport: str = "default"           # or "udp": no shared memory (hosts, network namespaces)
     extra_env: dict = field(default_factory=dict)
 
 
@@ -61,15 +65,18 @@ def choose_domain_id() -> int:
     return random.SystemRandom().randint(1, 100)
 
 
-def discovery_profile() -> Path:
-    return Path(__file__).resolve().parent / "fastdds_discovery.xml"
+def discovery_profile(transport: str = "default") -> Path:
+    name = "fastdds_udp.xml" if transport == "udp" else "fastdds_discovery.xml"
+    return Path(__file__).resolve().parent / name
 
 
 def child_environment(options: RunOptions, domain_id: int) -> dict:
     env = {**os.environ, **options.extra_env}
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile()))  # Fast DDS 2.x
+    if options.static_peers:
+        env["ROS_STATIC_PEERS"] = options.static_peers
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport)))  # Fast DDS 2.x
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -81,11 +88,10 @@ def write_params(config: ExperimentConfig, path: Path) -> None:
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
 
 
-def agent_groups(agents: int, per_process: int) -> list[list[int]]:
+def agent_groups(ids: list[int], per_process: int) -> list[list[int]]:
     if per_process < 1:
         raise InputError(f"--agents-per-process: must be >= 1 (got {per_process})")
-    ids = list(range(agents))
-    return [ids[i:i + per_process] for i in range(0, agents, per_process)]
+    return [ids[i:i + per_process] for i in range(0, len(ids), per_process)]
 
 
 def _start(name: str, argv: list[str], env: dict, logs: Path, stdout=None, agent_ids=()) -> Child:
@@ -180,7 +186,8 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     env = child_environment(options, domain_id)
     python = [sys.executable, "-m"]
     ros_args = ["--ros-args", "--params-file", str(params)]
-    groups = agent_groups(config.agents, options.agents_per_process)
+    groups = agent_groups(options.agent_ids if options.agent_ids is not None else list(range(config.agents)),
+                          options.agents_per_process)
 
     started = time.monotonic()
     children: list[Child] = []
@@ -191,16 +198,19 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
             children.append(_start("recorder", [*python, "sample_consensus.recorder", "--ros-args",
                                                 "-p", f"bag:={Path(options.record).resolve()}"], env, logs))
             observers = ["-p", "observers:=[recorder]"]
-        supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
-                                           "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
-                                           "-p", f"time_scale:={float(options.time_scale)}",
-                                           "-p", f"start_timeout:={float(options.start_timeout)}",
-                                           "-p", f"on_agent_loss:={options.on_agent_loss}",
-                                           "-p", f"agent_timeout:={float(options.agent_timeout)}", *observers],
-                            env, logs, stdout=subprocess.PIPE)
-        children.append(supervisor)
-        reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress), daemon=True)
-        reader.start()
+        supervisor = None
+        if options.supervisor:
+            supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
+                                               "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
+                                               "-p", f"time_scale:={float(options.time_scale)}",
+                                               "-p", f"start_timeout:={float(options.start_timeout)}",
+                                               "-p", f"on_agent_loss:={options.on_agent_loss}",
+                                               "-p", f"agent_timeout:={float(options.agent_timeout)}", *observers],
+                                env, logs, stdout=subprocess.PIPE)
+            children.append(supervisor)
+            reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress),
+                                      daemon=True)
+            reader.start()
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
             children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
@@ -215,7 +225,11 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
             reader.join(timeout=2.0)
     leftover = [c.name for c in children if c.process.poll() is None]
     summary_path = out / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {"outcome": "failed"}
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+    else:  # no supervisor here (it runs on another host), or it never wrote a report
+        summary = {"outcome": "agents finished" if failure is None and not options.supervisor else "failed",
+                   "agents": {c.name: c.process.returncode for c in children if c.agent_ids}}
     summary["launcher"] = {
         "processes": len(children), "agents_per_process": options.agents_per_process, "domain_id": domain_id,
         "discovery_range": options.discovery_range, "total_wall_time_s": time.monotonic() - started,
@@ -227,21 +241,26 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     return summary
 
 
-def _wait_for_the_end(children: list[Child], supervisor: Child, options: RunOptions) -> str | None:
+def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions) -> str | None:
     """The supervisor decides the run (it detects lost agents itself, on any host); then every
-    agent still in the team must end by itself. Returns the failure, or None."""
-    while supervisor.process.poll() is None:
-        time.sleep(0.05)
-    agents = [c for c in children if c is not supervisor]
-    # agents end on the supervisor's final status, or on its silence after supervisor_timeout
-    deadline = time.monotonic() + options.supervisor_timeout + 10.0
-    while time.monotonic() < deadline and any(c.process.poll() is None for c in agents):
-        time.sleep(0.05)
-    if supervisor.process.returncode != 0:
-        return f"supervisor exited with {supervisor.process.returncode}: {supervisor.tail()}"
-    summary_path = supervisor.log.parent.parent / "summary.json"
-    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path.exists() else set()
-    for child in agents:
+    other child (agents in the team, a recorder) must end by itself. Returns the failure, or None.
+    Without a supervisor on this host, the agents end on its final status or on its silence."""
+    others = [c for c in children if c is not supervisor]
+    if supervisor is not None:
+        while supervisor.process.poll() is None:
+            time.sleep(0.05)
+        # agents end on the supervisor's final status, or on its silence after supervisor_timeout
+        deadline = time.monotonic() + options.supervisor_timeout + 10.0
+        while time.monotonic() < deadline and any(c.process.poll() is None for c in others):
+            time.sleep(0.05)
+        if supervisor.process.returncode != 0:
+            return f"supervisor exited with {supervisor.process.returncode}: {supervisor.tail()}"
+    else:
+        while any(c.process.poll() is None for c in others):
+            time.sleep(0.05)
+    summary_path = others[0].log.parent.parent / "summary.json" if others else None
+    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path and summary_path.exists() else set()
+    for child in others:
         code = child.process.poll()
         if code is None:
             return f"{child.name} still running {options.supervisor_timeout + 10:.0f} s after the run finished"

@@ -73,6 +73,7 @@ class SupervisorNode(Node):
         self.lyapunov: list[float] = []
         self.completed = 0
         self.ready_agents: dict[str, dict[str, str]] = {}   # agent -> its latest 'ready' values
+        self.last_heard = np.zeros(n)                       # monotonic time of each agent's last message
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
@@ -127,7 +128,13 @@ class SupervisorNode(Node):
             self._publish_run_status("running")
             self._check_foreign_publishers()
 
+    def _heard(self, name: str) -> None:
+        prefix = protocol.agent_name(0)[:-1]
+        if name.startswith(prefix) and name[len(prefix):].isdigit() and int(name[len(prefix):]) < self.config.agents:
+            self.last_heard[int(name[len(prefix):])] = time.monotonic()
+
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
+        self._heard(msg.name)
         values = protocol.status_values(msg)
         if values.get("dropped"):
             self.agent_reports[msg.name] = values["dropped"]
@@ -215,6 +222,7 @@ class SupervisorNode(Node):
         except InputError as error:
             self._count_drop("malformed state", str(error))
             return
+        self.last_heard[index] = time.monotonic()
         k = self.k
         if stamp_ns != self.stamps_ns[k]:
             self._count_drop("state not of the current sample", f"{msg.header.frame_id} at t={stamp_ns} ns")
@@ -263,13 +271,23 @@ class SupervisorNode(Node):
     # --- losing an agent ----------------------------------------------------------------------
 
     def _check_for_lost_agents(self) -> None:
+        """An agent whose state of sample k is missing after agent_timeout, and that has sent
+        nothing (no state, no heartbeat) for that long, is lost. One that is still heard is
+        blocked on a lost neighbour; it goes on once the lost one is dropped."""
         k = self.k
         if k < 0 or self._complete(k):
             return
-        waited = time.monotonic() - self._published_wall
+        now = time.monotonic()
+        waited = now - self._published_wall
         if waited <= self.agent_timeout:
             return
-        lost = [int(i) for i in np.flatnonzero(self.active & np.isnan(self.position[k, :, 0]))]
+        missing = self.active & np.isnan(self.position[k, :, 0])
+        lost = [int(i) for i in np.flatnonzero(missing & (now - self.last_heard > self.agent_timeout))]
+        if not lost:
+            if waited > 5 * self.agent_timeout:
+                self._abort(f"sample {k} stalled: {', '.join(protocol.agent_name(i) for i in np.flatnonzero(missing))} "
+                            f"still heard but sent no state for {waited:.1f} s")
+            return
         names = ", ".join(protocol.agent_name(i) for i in lost)
         self.events.append({"sample": k, "event": "agent lost", "agents": lost, "policy": self.on_agent_loss,
                             "waited_s": round(waited, 3)})
@@ -335,7 +353,8 @@ class SupervisorNode(Node):
         wall = time.monotonic() - self._started_wall if self._started_wall else 0.0
         v = np.array(self.lyapunov)
         lost = [i for event in self.events if event["event"] == "agent lost" for i in event["agents"]]
-        after_last_change = v[max([e["sample"] for e in self.events if e["event"] == "topology rebuilt"] or [0]):]
+        # V is over the team: compare only samples after the team last changed
+        after_last_change = v[max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0]):]
         return {
             "outcome": phase, "reason": reason, "samples": self.completed, "steps": self.config.steps,
             "final_disagreement": self.disagreement[-1] if self.disagreement else None,

@@ -32,3 +32,18 @@ def end(process: subprocess.Popen, marker: str, interrupt: bool = True) -> None:
             process.wait(10)
         for pid in processes_mentioning(marker):
             os.kill(pid, signal.SIGKILL)
+
+
+def finish(processes: list[subprocess.Popen], timeout: float = 90) -> list[tuple]:
+    """(exit code, stdout, stderr) of each process; kill by PID whatever still runs at the end."""
+    results = []
+    try:
+        for process in processes:
+            out, err = process.communicate(timeout=timeout)
+            results.append((process.returncode, out, err))
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+                process.wait(10)
+    return results

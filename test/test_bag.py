@@ -217,7 +217,7 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
         documents = [yaml.safe_load(d) for d in printed.getvalue().split("---") if d.strip()]
         assert len(documents) == 3 and all(d["header"]["frame_id"].startswith("agent_") for d in documents)
         frames = io.StringIO()
-        assert watch(3.0, 0.5, True, frames) == 0
+        assert watch(6.0, 0.5, True, frames) == 0
         assert "run: running" in frames.getvalue() and "disagreement" in frames.getvalue()
     finally:
         end(launcher, str(tmp_path))

@@ -2,7 +2,6 @@
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG_DIR
+from processes import finish
 
 BIN = Path(sys.executable).parent
 
@@ -23,21 +23,6 @@ def script(name: str) -> str:
 
 def spawn(argv, cwd, env=None):
     return subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def finish(processes, timeout=90):
-    """Wait for every process; kill by PID whatever is still running at the end."""
-    results = []
-    try:
-        for process in processes:
-            out, err = process.communicate(timeout=timeout)
-            results.append((process.returncode, out, err))
-    finally:
-        for process in processes:
-            if process.poll() is None:
-                os.kill(process.pid, signal.SIGKILL)
-                process.wait(10)
-    return results
 
 
 def test_supervisor_and_agents_started_by_hand_complete_a_run(tmp_path):
