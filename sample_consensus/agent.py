@@ -230,7 +230,7 @@ class AgentHost(Node):
     Before the start it reports, for each agent, that its host's readers have matched every
     publisher they need and how many readers its own state publisher has matched; the supervisor
     starts once every match exists on both sides (a reliable volatile writer sends nothing to a
-    reader it has not matched yet). After the start it says every 0.5 s that its agents are alive,
+    reader it has not matched yet). After the start it says every 0.2 s that its agents are alive,
     and watches the supervisor: nothing from it
     (samples, or the run status it repeats every 0.5 s) for ``supervisor_timeout`` seconds, and
     every agent holds zero input, reports it and stops; no first sample within ``start_timeout``
@@ -255,20 +255,20 @@ class AgentHost(Node):
             JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS)
         self.run_subscription = self.create_subscription(
             DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
+        self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
         self.watch_timer = self.create_timer(0.02, self._watch)
-        self.heartbeat_timer = self.create_timer(0.5, self._heartbeat)
+        self.heartbeat_timer = self.create_timer(protocol.HEARTBEAT_PERIOD, self._heartbeat)
 
     @property
     def done(self) -> bool:
         return all(agent.finished for agent in self.agents)
 
     def _heartbeat(self) -> None:
-        """Every 0.5 s after the start: alive, so an agent blocked on a lost neighbour is not taken
-        for lost itself."""
-        if self.started:
-            for agent in self.agents:
-                if not agent.finished:
-                    agent.publish_status("running")
+        """After the start, the process says its agents are alive: an agent blocked on a lost
+        neighbour is then not taken for lost itself (a process dies with all its agents)."""
+        if self.started and not self.done:
+            alive = ",".join(str(agent.agent_id) for agent in self.agents if not agent.finished)
+            self.status_publisher.publish(protocol.status_message(self.get_name(), "alive", agents=alive))
 
     def _watch(self) -> None:
         now = time.monotonic()
@@ -303,6 +303,8 @@ class AgentHost(Node):
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
         self._heard_supervisor = time.monotonic()
+        if msg.message == "running":
+            self.started = True  # from now on a silent supervisor is noticed, first sample or not
         if msg.message in ("finished", "aborted"):
             for agent in self.agents:
                 if not agent.finished:

@@ -51,6 +51,8 @@ AGENT_STATUS_TOPIC = "consensus/agent_status"
 RUN_STATUS_TOPIC = "consensus/run_status"
 
 AXES = ("x", "y", "z")
+#: s between an agent process's "alive" statuses once the run has started.
+HEARTBEAT_PERIOD = 0.2
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
 #: Samples and states: reliable and volatile, 64 messages kept per writer (the lockstep keeps

@@ -76,6 +76,7 @@ class SupervisorNode(Node):
         self.last_heard = np.zeros(n)                       # monotonic time of each agent's last message
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
+        self._last_logged: dict[str, float] = {}
         self.events: list[dict] = []
         self.foreign_publishers: set[tuple[str, str]] = set()
         self.k = -1                          # last sample published
@@ -136,6 +137,11 @@ class SupervisorNode(Node):
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         self._heard(msg.name)
         values = protocol.status_values(msg)
+        if msg.message == "alive":  # a process's heartbeat, for all its agents
+            for agent in filter(None, values.get("agents", "").split(",")):
+                if agent.isdigit():
+                    self._heard(protocol.agent_name(int(agent)))
+            return
         if values.get("dropped"):
             self.agent_reports[msg.name] = values["dropped"]
         if msg.message == "ready":
@@ -243,8 +249,11 @@ class SupervisorNode(Node):
         return not np.isnan(self.position[k, self.active, 0]).any()
 
     def _count_drop(self, cause: str, detail: str) -> None:
+        """Count a dropped message; log it at most once a second per cause."""
         self.dropped[cause] = self.dropped.get(cause, 0) + 1
-        if self.dropped[cause] == 1 or self.dropped[cause] % 100 == 0:
+        now = time.monotonic()
+        if now - self._last_logged.get(cause, -1.0) >= 1.0:
+            self._last_logged[cause] = now
             self.get_logger().warning(f"dropped ({cause}, {self.dropped[cause]} so far): {detail}")
 
     def _sample_complete(self, k: int) -> None:

@@ -3,6 +3,7 @@
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 
@@ -37,9 +38,15 @@ def end(process: subprocess.Popen, marker: str, interrupt: bool = True) -> None:
 def finish(processes: list[subprocess.Popen], timeout: float = 90) -> list[tuple]:
     """(exit code, stdout, stderr) of each process; kill by PID whatever still runs at the end."""
     results = []
+    deadline = time.monotonic() + timeout
     try:
         for process in processes:
-            out, err = process.communicate(timeout=timeout)
+            try:
+                out, err = process.communicate(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.kill()
+                out, err = process.communicate(timeout=10)
+                raise AssertionError(f"{process.args} did not end within {timeout} s; its stderr:\n{err}") from None
             results.append((process.returncode, out, err))
     finally:
         for process in processes:

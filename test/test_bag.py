@@ -173,6 +173,25 @@ def test_sigint_midway_leaves_a_valid_bag(tmp_path):
         end(launcher, str(tmp_path), interrupt=False)
 
 
+def test_sigterm_to_the_recorder_closes_its_bag(tmp_path):
+    out, bag = tmp_path / "out", tmp_path / "bag"
+    launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag)
+    try:
+        _wait_for_messages(bag, 200)
+        (recorder,) = processes_mentioning(f"bag:={bag}")
+        os.kill(recorder, signal.SIGTERM)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and processes_mentioning(f"bag:={bag}"):
+            time.sleep(0.05)
+        assert processes_mentioning(f"bag:={bag}") == []
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        with open(next(bag.glob("*.mcap")), "rb") as stream:
+            summary = make_reader(stream).get_summary()  # closed properly: summary and index are there
+        assert summary is not None and summary.statistics.message_count == info["message_count"] >= 200
+    finally:
+        end(launcher, str(tmp_path))
+
+
 def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
     """The recorder flushes every 0.5 s: what it had flushed survives SIGKILL, readable as a stream."""
     out, bag = tmp_path / "out", tmp_path / "bag"
