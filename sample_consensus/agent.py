@@ -24,6 +24,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import UInt64MultiArray
 
 from . import protocol
+from .config import parse_agent_ids
 from .design import controller
 from .dynamics import consensus_input, seconds, step_double_integrator
 from .errors import InputError
@@ -66,8 +67,7 @@ class AgentNode(Node):
         self.refused_topologies: set[int] = set()
         self.neighbour_states: dict[int, dict[int, tuple]] = {}
         self.recent_stamps: deque[int] = deque(maxlen=4)     # instants of the latest samples
-        self.dropped: dict[str, int] = {}
-        self._last_logged: dict[str, float] = {}
+        self.dropped = protocol.DropCounter()
         self.finished = False
         self.failure: str | None = None
 
@@ -88,10 +88,7 @@ class AgentNode(Node):
 
     def drop(self, cause: str, detail: str, level: str = "warning") -> None:
         """Count a dropped message; log it at most once a second per cause."""
-        self.dropped[cause] = self.dropped.get(cause, 0) + 1
-        now = time.monotonic()
-        if now - self._last_logged.get(cause, -1.0) >= 1.0:
-            self._last_logged[cause] = now
+        if self.dropped.count(cause):
             getattr(self.get_logger(), level)(f"dropped ({cause}, {self.dropped[cause]} so far): {detail}")
             self.publish_status("running", DiagnosticStatus.WARN)
 
@@ -353,16 +350,6 @@ def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[A
     return AgentHost(agents, context=context), agents
 
 
-def _parse_ids(text: str) -> list[int]:
-    try:
-        ids = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise InputError(f"--ids: must be comma-separated integers (got {text!r})") from None
-    if len(set(ids)) != len(ids):
-        raise InputError(f"--ids: each agent once (got {text!r})")
-    return ids
-
-
 def _agent_id_parameter(context) -> int:
     """Read agent_id from the command line's parameters before the node, named after it, exists."""
     probe = Node("agent", context=context, start_parameter_services=False, enable_rosout=False)
@@ -388,7 +375,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(remove_ros_args(argv)[1:])
 
     def build(context):
-        ids = _parse_ids(args.ids) if args.ids else [_agent_id_parameter(context)]
+        ids = parse_agent_ids(args.ids, "--ids") if args.ids else [_agent_id_parameter(context)]
         host, agents = host_agents(ids, context)
 
         def outcome() -> int:

@@ -70,6 +70,18 @@ class RecordedRun:
                     position[row, agent], velocity[row, agent] = self.states[(t, agent)][:2]
         return np.array(stamps, dtype=np.int64), position, velocity
 
+    def per_sample(self):
+        """The trajectories, which samples have every state, and disagreement and V at those
+        (NaN at the others)."""
+        stamps, position, velocity = self.trajectories()
+        complete = ~np.isnan(position).any(axis=(1, 2))
+        d = np.full(len(stamps), np.nan)
+        v = np.full(len(stamps), np.nan)
+        for i in np.flatnonzero(complete):
+            d[i] = disagreement(position[i], velocity[i])
+            v[i] = lyapunov(position[i], velocity[i], self.transform)
+        return stamps, position, velocity, complete, d, v
+
 
 def read_run(folder: str | Path) -> RecordedRun:
     run = None
@@ -110,12 +122,9 @@ def read_run(folder: str | Path) -> RecordedRun:
 def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
     """Disagreement and V per sample, the certificate's verdict, gaps, and the re-run's agreement."""
     run = read_run(folder)
-    stamps, position, velocity = run.trajectories()
-    complete = ~np.isnan(position).any(axis=(1, 2))
+    stamps, position, velocity, complete, d, v = run.per_sample()
     missing = {int(run.samples[i][0]): [a for a in range(run.config.agents) if (int(stamps[i]), a) not in run.states]
                for i in np.flatnonzero(~complete)}
-    d = np.array([disagreement(position[i], velocity[i]) if complete[i] else np.nan for i in range(len(stamps))])
-    v = np.array([lyapunov(position[i], velocity[i], run.transform) if complete[i] else np.nan for i in range(len(stamps))])
     ks = [k for k, _, _ in run.samples]
     gaps = [k for k in range(ks[-1] + 1) if k not in set(ks)] if ks else []
     finite_v = v[complete]

@@ -121,7 +121,6 @@ def _system(args):
 
 def cmd_certify(args) -> int:
     from .certificate import certify
-    from .rigorous import prove_contraction
 
     region = _region(args)
     a, b = _system(args)
@@ -136,17 +135,23 @@ def cmd_certify(args) -> int:
     certificate = certify(gain, transform, region, a, b)
     payload = {"K": gain, "T": transform, "A": a, "B": b, **certificate.as_dict()}
     if is_double_integrator(a, b):
-        proof = prove_contraction(gain, transform, region)
-        payload["rigorous"] = {"certified": proof.certified, "failures": [list(f) for f in proof.failures]}
+        payload["rigorous"] = _proof(gain, transform, region)
     _heatmap(args, gain, transform, payload, a, b)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
 
 
+def _proof(gain, transform, region) -> dict:
+    """The exact check of rigorous.py, as reported by certify and synthesize."""
+    from .rigorous import prove_contraction
+
+    proof = prove_contraction(gain, transform, region)
+    return {"certified": proof.certified, "failures": [list(f) for f in proof.failures]}
+
+
 def cmd_synthesize(args) -> int:
     from .certificate import certify
     from .design import design_gain
-    from .rigorous import prove_contraction
     from .synthesis import synthesize
 
     region = _region(args)
@@ -157,8 +162,7 @@ def cmd_synthesize(args) -> int:
                "sdp_grid_points": result.grid_points, "verification_grid_points": result.verification.grid_points,
                "sigma_max_at_hmax": result.verification.sigma_max_at_hmax}
     if is_double_integrator(a, b):
-        proof = prove_contraction(result.gain, result.transform, region)
-        payload["rigorous"] = {"certified": proof.certified, "failures": [list(f) for f in proof.failures]}
+        payload["rigorous"] = _proof(result.gain, result.transform, region)
         paper = design_gain(region)
         paper_rate = certify(paper.gain, paper.transform, region).certified_rate
         payload["paper_design"] = {"K": paper.gain, "certified_rate": paper_rate,
@@ -188,13 +192,13 @@ def _compare_on_schedules(args, region, result) -> dict:
     for name, run in runs.items():
         below = run.disagreement < 1e-3
         first = np.where(below.any(axis=1), below.argmax(axis=1), -1)
-        t = np.concatenate([np.zeros((args.runs, 1)), np.cumsum(run.h, axis=1)], axis=1)
+        t = run.sample_times
         reached = first >= 0
         out[name] = {"median_final_disagreement": float(np.median(run.disagreement[:, -1])),
                      "runs_below_1e-3": int(reached.sum()),
                      "median_time_to_1e-3_s": float(np.median(t[reached, first[reached]])) if reached.any() else None}
     if args.plot:
-        comparison_figure({k: (v.disagreement, v.h) for k, v in runs.items()}, args.plot,
+        comparison_figure({k: (v.disagreement, v.sample_times) for k, v in runs.items()}, args.plot,
                           f"{args.runs} runs of {Path(args.compare).name}, same schedules")
         out["plot"] = args.plot
     return out
@@ -228,9 +232,9 @@ def cmd_simulate(args) -> int:
     else:
         result = simulate_linear(config, a, b, gain, transform, runs=args.runs, save_trajectories=args.save_trajectories)
     disagreement_figure(result.disagreement, np.ravel(gain), out / "disagreement.png")
-    lyapunov_figure(result.lyapunov, result.h, certificate.certified_rate, out / "lyapunov.png")
+    t = result.sample_times
+    lyapunov_figure(result.lyapunov, t, certificate.certified_rate, out / "lyapunov.png")
     lyapunov_ratio = result.lyapunov[:, 1:] / result.lyapunov[:, :-1]
-    t = np.concatenate([np.zeros((args.runs, 1)), np.cumsum(result.h, axis=1)], axis=1)
     bound_held = bool(np.all(result.lyapunov <= result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)))
     summary = {
         "config": config.parameters(), "runs": args.runs, "K": gain, "T": transform, "A": a, "B": b,
@@ -251,24 +255,16 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _id_list(text: str, flag: str, agents: int) -> list[int]:
-    try:
-        ids = sorted({int(v) for v in text.split(",")})
-    except ValueError:
-        raise InputError(f"{flag}: must be comma-separated agent ids (got {text!r})") from None
-    if not ids or ids[0] < 0 or ids[-1] >= agents:
-        raise InputError(f"{flag}: ids must be in 0..{agents - 1} (got {text!r})")
-    return ids
-
-
 def _agents_here(args, config) -> tuple[list[int], bool]:
     """Which agents this host runs, and whether it runs the supervisor (several hosts: one each)."""
+    from .config import parse_agent_ids
+
     if args.only_agents and args.skip_agents:
         raise InputError("--only-agents and --skip-agents: give one of them")
     if args.only_agents:
-        return _id_list(args.only_agents, "--only-agents", config.agents), False
+        return sorted(parse_agent_ids(args.only_agents, "--only-agents", config.agents)), False
     if args.skip_agents:
-        skipped = set(_id_list(args.skip_agents, "--skip-agents", config.agents))
+        skipped = set(parse_agent_ids(args.skip_agents, "--skip-agents", config.agents))
         return [i for i in range(config.agents) if i not in skipped], True
     return list(range(config.agents)), True
 
@@ -342,14 +338,10 @@ def cmd_analyze(args) -> int:
 def cmd_plot(args) -> int:
     from .analysis import read_run
     from .plots import recorded_run_figure
-    from .simulate import disagreement, lyapunov
 
     run = read_run(args.bag)
-    stamps, position, velocity = run.trajectories()
-    complete = ~np.isnan(position).any(axis=(1, 2))
-    d = [disagreement(position[i], velocity[i]) for i in np.flatnonzero(complete)]
-    v = [lyapunov(position[i], velocity[i], run.transform) for i in np.flatnonzero(complete)]
-    recorded_run_figure(stamps[complete], position[complete], np.array(d), np.array(v), args.out,
+    stamps, position, _, complete, d, v = run.per_sample()
+    recorded_run_figure(stamps[complete], position[complete], d[complete], v[complete], args.out,
                         f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
                         f"K = [{run.gain[0]:.4g}, {run.gain[1]:.4g}]")
     print(f"wrote {args.out}")

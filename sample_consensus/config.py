@@ -87,6 +87,10 @@ class ExperimentConfig:
         values["topology_file"] = str(path.resolve()) if path else ""
         return values
 
+    def ros_parameters(self) -> dict[str, Any]:
+        """``parameters`` without the empty lists, which a ROS parameter cannot hold."""
+        return {k: v for k, v in self.parameters().items() if not (isinstance(v, list) and not v)}
+
     def replace(self, **changes) -> "ExperimentConfig":
         return from_mapping({**self.parameters(), **changes}, self.base_dir)
 
@@ -171,6 +175,19 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     if config.hmax * 1e9 < 2:
         raise InputError(f"hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got {config.hmax})")
     return config
+
+
+def parse_agent_ids(text: str, flag: str, agents: int | None = None) -> list[int]:
+    """'0,2,5': agent ids, each once (and below ``agents`` if given), as a command line gives them."""
+    try:
+        ids = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"{flag}: must be comma-separated integers (got {text!r})") from None
+    if len(set(ids)) != len(ids):
+        raise InputError(f"{flag}: each agent once (got {text!r})")
+    if agents is not None and (min(ids) < 0 or max(ids) >= agents):
+        raise InputError(f"{flag}: ids must be in 0..{agents - 1} (got {text!r})")
+    return ids
 
 
 def _square(count: int) -> int:

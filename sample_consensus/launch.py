@@ -24,7 +24,6 @@ from .config import ExperimentConfig
 from .errors import InputError
 
 
-
 @dataclass
 class Child:
     name: str
@@ -84,8 +83,7 @@ def child_environment(options: RunOptions, domain_id: int) -> dict:
 
 def write_params(config: ExperimentConfig, path: Path) -> None:
     """The effective experiment (file plus overrides) as one parameter file for every process."""
-    values = {k: v for k, v in config.parameters().items() if not (isinstance(v, list) and not v)}
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": config.ros_parameters()}}, sort_keys=False))
 
 
 def agent_groups(ids: list[int], per_process: int) -> list[list[int]]:

@@ -73,10 +73,9 @@ def recorded_run_figure(stamps_ns: np.ndarray, position: np.ndarray, disagreemen
     plt.close(fig)
 
 
-def lyapunov_figure(lyapunov: np.ndarray, h: np.ndarray, rate: float, path: str | Path) -> None:
+def lyapunov_figure(lyapunov: np.ndarray, t: np.ndarray, rate: float, path: str | Path) -> None:
     """V(t_k) / V(0) of every run against t_k, under the certified bound exp(-alpha t)."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    t = np.concatenate([np.zeros((len(h), 1)), np.cumsum(h, axis=1)], axis=1)
     for run_t, run_v in zip(t, lyapunov, strict=True):
         ax.semilogy(run_t, run_v / run_v[0], linewidth=0.6, alpha=0.6)
     span = np.linspace(0.0, t.max(), 200)
@@ -93,8 +92,8 @@ def lyapunov_figure(lyapunov: np.ndarray, h: np.ndarray, rate: float, path: str 
 def comparison_figure(runs: dict, path: str | Path, title: str) -> None:
     """Median and 10-90 % band of the disagreement against t for each gain, same schedules."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    for name, (disagreement, h) in runs.items():
-        t = np.concatenate([[0.0], np.median(np.cumsum(h, axis=1), axis=0)])
+    for name, (disagreement, times) in runs.items():
+        t = np.median(times, axis=0)
         low, mid, high = np.percentile(disagreement, [10, 50, 90], axis=0)
         ax.semilogy(t, mid, label=name)
         ax.fill_between(t, low, high, alpha=0.25)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -185,11 +186,9 @@ def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, in
     Runs for every state every agent receives, so it checks with plain floats, not numpy.
     """
     frame = msg.header.frame_id
-    if not frame.startswith(_AGENT_PREFIX) or not frame[len(_AGENT_PREFIX):].isdigit():
-        raise InputError(f"state: frame_id {frame!r} is not an agent name")
-    index = int(frame[len(_AGENT_PREFIX):])
-    if index >= agents:
-        raise InputError(f"state: unknown agent {frame!r} in a team of {agents}")
+    index = agent_index(frame, agents)
+    if index is None:
+        raise InputError(f"state: frame_id {frame!r} is not an agent of a team of {agents}")
     position, velocity = list(msg.position), list(msg.velocity)
     if len(position) != dimensions or len(velocity) != dimensions:
         raise InputError(f"state from {frame}: {len(position)} axes, expected {dimensions}")
@@ -199,7 +198,29 @@ def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, in
     return index, stamp_ns, position, velocity
 
 
-_AGENT_PREFIX = agent_name(0)[:-1]
+def agent_index(name: str, agents: int) -> int | None:
+    """i for 'agent_<i>' with i < agents, else None (the inverse of agent_name)."""
+    prefix = "agent_"
+    if name.startswith(prefix) and name[len(prefix):].isdigit() and int(name[len(prefix):]) < agents:
+        return int(name[len(prefix):])
+    return None
+
+
+class DropCounter(dict):
+    """Dropped messages counted per cause; ``count`` says whether to log this one (at most once a
+    second per cause, so that a flood of bad messages does not flood the log)."""
+
+    def __init__(self):
+        super().__init__()
+        self._logged: dict[str, float] = {}
+
+    def count(self, cause: str) -> bool:
+        self[cause] = self.get(cause, 0) + 1
+        now = time.monotonic()
+        if now - self._logged.get(cause, -1.0) >= 1.0:
+            self._logged[cause] = now
+            return True
+        return False
 
 
 # --- status -----------------------------------------------------------------------------------
@@ -222,8 +243,7 @@ def status_values(msg: DiagnosticStatus) -> dict[str, str]:
 
 def experiment_overrides(config: ExperimentConfig) -> list[Parameter]:
     """The config as node parameter overrides (what --params-file would give), for in-process use."""
-    return [Parameter(key, value=value) for key, value in config.parameters().items()
-            if not (isinstance(value, list) and not value)]
+    return [Parameter(key, value=value) for key, value in config.ros_parameters().items()]
 
 
 def declare_experiment(node: Node) -> ExperimentConfig:

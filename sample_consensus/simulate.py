@@ -51,6 +51,11 @@ class SimulationResult:
     velocity: np.ndarray | None = None   # m/s
     state: np.ndarray | None = None      # (runs, steps + 1, agents, dimensions, n), models other than the DI
 
+    @property
+    def sample_times(self) -> np.ndarray:
+        """t_0 = 0, t_1, ..., t_steps of every run (runs, steps + 1), s."""
+        return np.concatenate([np.zeros((len(self.h), 1)), np.cumsum(self.h, axis=1)], axis=1)
+
     def trajectories(self) -> dict[str, np.ndarray]:
         arrays = {
             "h": self.h, "position": self.position, "velocity": self.velocity, "state": self.state,

@@ -75,8 +75,7 @@ class SupervisorNode(Node):
         self.ready_agents: dict[str, dict[str, str]] = {}   # agent -> its latest 'ready' values
         self.last_heard = np.zeros(n)                       # monotonic time of each agent's last message
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
-        self.dropped: dict[str, int] = {}
-        self._last_logged: dict[str, float] = {}
+        self.dropped = protocol.DropCounter()
         self.events: list[dict] = []
         self.foreign_publishers: set[tuple[str, str]] = set()
         self.k = -1                          # last sample published
@@ -130,9 +129,9 @@ class SupervisorNode(Node):
             self._check_foreign_publishers()
 
     def _heard(self, name: str) -> None:
-        prefix = protocol.agent_name(0)[:-1]
-        if name.startswith(prefix) and name[len(prefix):].isdigit() and int(name[len(prefix):]) < self.config.agents:
-            self.last_heard[int(name[len(prefix):])] = time.monotonic()
+        index = protocol.agent_index(name, self.config.agents)
+        if index is not None:
+            self.last_heard[index] = time.monotonic()
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         self._heard(msg.name)
@@ -250,10 +249,7 @@ class SupervisorNode(Node):
 
     def _count_drop(self, cause: str, detail: str) -> None:
         """Count a dropped message; log it at most once a second per cause."""
-        self.dropped[cause] = self.dropped.get(cause, 0) + 1
-        now = time.monotonic()
-        if now - self._last_logged.get(cause, -1.0) >= 1.0:
-            self._last_logged[cause] = now
+        if self.dropped.count(cause):
             self.get_logger().warning(f"dropped ({cause}, {self.dropped[cause]} so far): {detail}")
 
     def _sample_complete(self, k: int) -> None:
