@@ -1,4 +1,4 @@
-"""AgentNode: one agent's double-integrator state and the sampled consensus law.
+"""AgentNode: one agent's state and the sampled consensus law (the double integrator by default).
 
 At sample k the agent advances its own state from t_{k-1} to t_k under the input it held
 (the exact ZOH step of the core), publishes x_i(t_k) stamped t_k, and, once it has the topology
@@ -25,11 +25,12 @@ from std_msgs.msg import UInt64MultiArray
 
 from . import protocol
 from .config import parse_agent_ids
-from .design import controller
-from .dynamics import consensus_input, seconds, step_double_integrator
+from .controller import agent_law
+from .dynamics import seconds
 from .errors import InputError
-from .schedule import initial_state
+from .schedule import initial_model_state
 from .spin import node_main
+from .state_layout import StateLayout
 from .topology import laplacian, validate_team_topology
 
 #: Instants whose states may wait for their sample; the lockstep needs at most two.
@@ -48,16 +49,14 @@ class AgentNode(Node):
         super().__init__(protocol.agent_name(agent_id), context=context, parameter_overrides=overrides)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
-        protocol.require_double_integrator(self.config)
         if not 0 <= self.agent_id < self.config.agents:
             raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
         self.start_timeout = protocol.declare_checked(self, "start_timeout", 120.0, float, minimum=0.0)
         self.supervisor_timeout = protocol.declare_checked(self, "supervisor_timeout", 3.0, float, minimum=0.0)
-        self.gain, _ = controller(self.config.region, self.config.gain)
-        position, velocity = initial_state(self.config)
-        self.position = position[self.agent_id].copy()
-        self.velocity = velocity[self.agent_id].copy()
-        self.held_input = np.zeros(self.config.dimensions)
+        self.law, _ = agent_law(self.config)
+        self.layout = StateLayout.of(self.config)
+        self.state = initial_model_state(self.config, self.layout.states)[self.agent_id]   # (dimensions, n)
+        self.held_input = np.zeros((self.config.dimensions, self.layout.inputs))
         self.last_stamp_ns: int | None = None
 
         self.pending_samples: deque[tuple[int, int, int]] = deque()
@@ -108,10 +107,9 @@ class AgentNode(Node):
             self.rows[topology_id] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
         self._advance()
 
-    def take_state(self, index: int, stamp_ns: int, position: list, velocity: list, frame: str) -> None:
+    def take_state(self, index: int, stamp_ns: int, values: list, frame: str) -> None:
         if index == self.agent_id:
-            if stamp_ns != self.last_stamp_ns or not (position == self.position.tolist()
-                                                      and velocity == self.velocity.tolist()):
+            if stamp_ns != self.last_stamp_ns or values != self.state.ravel().tolist():
                 self.drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
             return  # our own sample, echoed back by the shared topic
         if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
@@ -125,11 +123,11 @@ class AgentNode(Node):
                 return
             states = self.neighbour_states[stamp_ns] = {}
         if index in states:
-            same = states[index] == (position, velocity)
+            same = states[index] == values
             self.drop("duplicate state" if same else "conflicting duplicate",
                       f"{frame} at t={stamp_ns} ns" + ("" if same else ": a second sender claims this agent"))
             return
-        states[index] = (position, velocity)
+        states[index] = values
         self._advance()
 
     # --- the sampled law ------------------------------------------------------------------------
@@ -159,7 +157,7 @@ class AgentNode(Node):
             return
         if self.last_stamp_ns is not None:
             h = seconds(stamp_ns - self.last_stamp_ns)
-            self.position, self.velocity = step_double_integrator(self.position, self.velocity, self.held_input, h)
+            self.state = self.law.step(self.state, self.held_input, h)
         self.last_stamp_ns = stamp_ns
         self.recent_stamps.append(stamp_ns)
         for old in [s for s in self.neighbour_states if s < stamp_ns]:
@@ -167,7 +165,7 @@ class AgentNode(Node):
                 self.drop("stamp not a sample", f"{len(self.neighbour_states[old])} state(s) at t={old} ns")
             del self.neighbour_states[old]
         self.state_publisher.publish(protocol.state_message(
-            self.agent_id, stamp_ns, self.position, self.velocity, self.held_input))
+            self.agent_id, stamp_ns, self.state, self.held_input, self.layout))
         self.current = (k, stamp_ns, topology_id)
 
     def _route_around(self, missing: list[int]) -> bool:
@@ -205,17 +203,16 @@ class AgentNode(Node):
                 self.publish_status("dropped from the team", sample=k)
                 return
             states = self.neighbour_states.setdefault(stamp_ns, {})
-            states[self.agent_id] = (self.position, self.velocity)
+            states[self.agent_id] = self.state.ravel().tolist()
             missing = [j for j in neighbours if j not in states]
             if missing:
                 if not self._route_around(missing):
                     return
                 continue
-            position = np.zeros((self.config.agents, self.config.dimensions))
-            velocity = np.zeros_like(position)
+            team = np.zeros((self.config.agents, self.layout.size))
             for j in neighbours:
-                position[j], velocity[j] = states[j]
-            self.held_input = consensus_input(self.gain, row, position, velocity)[0]
+                team[j] = states[j]
+            self.held_input = self.law.input(row, team.reshape(-1, *self.state.shape))[0]
             self.taken, self.current = self.current, None
             for old in [t for t in self.rows if t < topology_id]:
                 del self.rows[old]
@@ -336,12 +333,12 @@ class AgentHost(Node):
 
     def _on_state(self, msg: JointState) -> None:
         try:
-            index, stamp_ns, position, velocity = protocol.decode_state(msg, self.config.agents, self.config.dimensions)
+            index, stamp_ns, values = protocol.decode_state(msg, self.config.agents, self.agents[0].layout)
         except InputError as error:
             self._drop_all("malformed state", str(error))
             return
         for agent in self.agents:
-            agent.take_state(index, stamp_ns, position, velocity, msg.header.frame_id)
+            agent.take_state(index, stamp_ns, values, msg.header.frame_id)
 
 
 def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:

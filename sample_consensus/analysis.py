@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ExperimentConfig, from_mapping
+from .config import ExperimentConfig, from_published
 from .errors import InputError
-from .simulate import disagreement, lyapunov
+from .simulate import state_disagreement, state_lyapunov
+from .state_layout import StateLayout
 from .yamlfile import read_yaml
 
 
@@ -59,28 +60,32 @@ class RecordedRun:
     outcome: str = ""
 
     def trajectories(self):
-        """position, velocity (samples, N, D) with NaN where a state is missing, and the stamps."""
-        n, d = self.config.agents, self.config.dimensions
+        """The stamps, and the states (samples, N, D, n) with NaN where a state is missing or
+        does not fit the model's layout."""
+        layout = StateLayout.of(self.config)
         stamps = [t for _, t, _ in self.samples]
-        position = np.full((len(stamps), n, d), np.nan)
-        velocity = np.full_like(position, np.nan)
-        for row, t in enumerate(stamps):
-            for agent in range(n):
-                if (t, agent) in self.states:
-                    position[row, agent], velocity[row, agent] = self.states[(t, agent)][:2]
-        return np.array(stamps, dtype=np.int64), position, velocity
+        state = np.full((len(stamps), self.config.agents, layout.dimensions, layout.states), np.nan)
+        rows = {t: row for row, t in enumerate(stamps)}
+        for (t, agent), (position, velocity, _) in self.states.items():
+            row = rows.get(t)
+            if row is not None:
+                try:
+                    state[row, agent] = layout.array(layout.decode(position, velocity))
+                except InputError:
+                    pass
+        return np.array(stamps, dtype=np.int64), state
 
     def per_sample(self):
-        """The trajectories, which samples have every state, and disagreement and V at those
+        """The stamps and states, which samples have every state, and disagreement and V at those
         (NaN at the others)."""
-        stamps, position, velocity = self.trajectories()
-        complete = ~np.isnan(position).any(axis=(1, 2))
+        stamps, state = self.trajectories()
+        complete = ~np.isnan(state).any(axis=(1, 2, 3))
         d = np.full(len(stamps), np.nan)
         v = np.full(len(stamps), np.nan)
-        for i in np.flatnonzero(complete):
-            d[i] = disagreement(position[i], velocity[i])
-            v[i] = lyapunov(position[i], velocity[i], self.transform)
-        return stamps, position, velocity, complete, d, v
+        if complete.any():
+            d[complete] = state_disagreement(state[complete])
+            v[complete] = state_lyapunov(state[complete], self.transform)
+        return stamps, state, complete, d, v
 
 
 def read_run(folder: str | Path) -> RecordedRun:
@@ -90,7 +95,7 @@ def read_run(folder: str | Path) -> RecordedRun:
         if topic.endswith("run_status"):
             values = {kv.key: kv.value for kv in msg.values}
             if run is None and "config" in values:
-                config = from_mapping({k: v for k, v in json.loads(values["config"]).items() if v != [] and v != ""})
+                config = from_published(json.loads(values["config"]))
                 topologies = np.array(json.loads(values["topologies"])) if "topologies" in values else None
                 run = RecordedRun(config, np.array(json.loads(values["gain"])), np.array(json.loads(values["transform"])),
                                   values.get("version", ""), topologies)
@@ -122,7 +127,7 @@ def read_run(folder: str | Path) -> RecordedRun:
 def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
     """Disagreement and V per sample, the certificate's verdict, gaps, and the re-run's agreement."""
     run = read_run(folder)
-    stamps, position, velocity, complete, d, v = run.per_sample()
+    stamps, state, complete, d, v = run.per_sample()
     missing = {int(run.samples[i][0]): [a for a in range(run.config.agents) if (int(stamps[i]), a) not in run.states]
                for i in np.flatnonzero(~complete)}
     ks = [k for k, _, _ in run.samples]
@@ -138,15 +143,23 @@ def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
         "disagreement": d.tolist(), "lyapunov": v.tolist(),
     }
     if compare_with_simulator and complete.any():
-        from .simulate import simulate
-
-        config = run.config.replace(steps=max(len(stamps) - 1, 1))
-        expected = simulate(config, run.gain, run.transform, runs=1, save_trajectories=True,
-                            file_topologies=run.file_topologies)
         rows = np.flatnonzero(complete)
-        expected_p, expected_v = expected.position[0][rows], expected.velocity[0][rows]
-        report["simulator_max_abs_difference"] = float(max(np.abs(position[rows] - expected_p).max(),
-                                                           np.abs(velocity[rows] - expected_v).max()))
-        report["simulator_agrees"] = bool(np.allclose(position[rows], expected_p, rtol=1e-9, atol=1e-12)
-                                          and np.allclose(velocity[rows], expected_v, rtol=1e-9, atol=1e-12))
+        expected = _simulated_states(run, len(stamps))[rows]
+        report["simulator_max_abs_difference"] = float(np.abs(state[rows] - expected).max())
+        report["simulator_agrees"] = bool(np.allclose(state[rows], expected, rtol=1e-9, atol=1e-12))
     return report
+
+
+def _simulated_states(run: RecordedRun, samples: int) -> np.ndarray:
+    """The reference simulator's states (samples, N, D, n) for the bag's config, seed and gain."""
+    from .simulate import simulate, simulate_linear
+
+    config = run.config.replace(steps=max(samples - 1, 1))
+    if config.double_integrator:
+        result = simulate(config, run.gain, run.transform, runs=1, save_trajectories=True,
+                          file_topologies=run.file_topologies)
+        return np.stack([result.position[0], result.velocity[0]], axis=-1)[:samples]
+    a, b = config.system()
+    result = simulate_linear(config, a, b, run.gain, run.transform, runs=1, save_trajectories=True,
+                             file_topologies=run.file_topologies)
+    return result.state[0][:samples]

@@ -273,15 +273,13 @@ def cmd_run(args) -> int:
     from tqdm import tqdm
 
     from .certificate import certify
-    from .design import controller
+    from .controller import agent_law
     from .launch import RunOptions, run
-    from .protocol import require_double_integrator
 
     config = _load(args)
-    require_double_integrator(config)
-    gain, transform = controller(config.region, config.gain)
-    if not certify(gain, transform, config.region).certified:
-        raise InputError(f"gain {gain.tolist()} is not certified for the region; refusing to run")
+    law, transform = agent_law(config)
+    if not certify(law.gain, transform, config.region, law.a, law.b).certified:
+        raise InputError(f"gain {law.gain.tolist()} is not certified for the region; refusing to run")
     config.topologies_from_file()  # a bad topology file is refused before any process starts
     if args.time_scale < 0:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
@@ -340,8 +338,8 @@ def cmd_plot(args) -> int:
     from .plots import recorded_run_figure
 
     run = read_run(args.bag)
-    stamps, position, _, complete, d, v = run.per_sample()
-    recorded_run_figure(stamps[complete], position[complete], d[complete], v[complete], args.out,
+    stamps, state, complete, d, v = run.per_sample()
+    recorded_run_figure(stamps[complete], state[complete][..., 0], d[complete], v[complete], args.out,
                         f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
                         f"K = [{run.gain[0]:.4g}, {run.gain[1]:.4g}]")
     print(f"wrote {args.out}")

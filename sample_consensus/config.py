@@ -177,6 +177,11 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     return config
 
 
+def from_published(parameters: Mapping[str, Any]) -> ExperimentConfig:
+    """The config a supervisor published (``parameters()`` as JSON): empty values left out."""
+    return from_mapping({key: value for key, value in parameters.items() if value != [] and value != ""})
+
+
 def parse_agent_ids(text: str, flag: str, agents: int | None = None) -> list[int]:
     """'0,2,5': agent ids, each once (and below ``agents`` if given), as a command line gives them."""
     try:

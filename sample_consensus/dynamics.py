@@ -3,10 +3,13 @@
 Every agent moves along each axis as a double integrator (position in m, velocity in m/s,
 input in m/s^2, REP 103 units). The input is held constant between samples, so stepping with
 F(h) = e^{Ah} and G(h) = (int_0^h e^{A tau} d tau) B is exact, not an integration scheme.
-The reference simulator and the agent nodes both step with the functions below.
+The reference simulator and the agent nodes both step with the functions below; other linear
+models (A, B) per axis step with ``zoh``, ``step_linear`` and ``linear_consensus_input``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
@@ -65,6 +68,43 @@ def consensus_input(gain, laplacian_rows, position, velocity):
     """
     z = float(gain[0]) * position + float(gain[1]) * velocity
     return -(laplacian_rows @ z)
+
+
+def linear_consensus_input(gain, laplacian_rows, state):
+    """u_i = -sum_j L_ij K x_j(t_k) for any model: K (m, n), state (..., N, dimensions, n),
+    Laplacian rows (..., R, N); the inputs are (..., R, dimensions, m)."""
+    return -np.einsum("...ij,...jdm->...idm", laplacian_rows, state @ np.asarray(gain).T)
+
+
+def step_linear(state, held_input, f, g):
+    """x(t_k + h) = F(h) x(t_k) + G(h) u per axis: state (..., n), input (..., m), F and G broadcast."""
+    return state @ np.swapaxes(f, -1, -2) + held_input @ np.swapaxes(g, -1, -2)
+
+
+@dataclass(frozen=True)
+class AgentLaw:
+    """What one agent applies: the exact step and the sampled law of its model, state (dimensions, n).
+
+    The double integrator steps with the closed form, as the simulator's fast path does, so that a
+    node and ``simulate`` agree to the last bit; other models with ``zoh`` as ``simulate_linear``.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    gain: np.ndarray          # K, (m, n)
+    double_integrator: bool
+
+    def step(self, state: np.ndarray, held_input: np.ndarray, h: float) -> np.ndarray:
+        if self.double_integrator:
+            return np.stack(step_double_integrator(state[:, 0], state[:, 1], held_input[:, 0], h), axis=-1)
+        f, g = zoh(self.a, self.b, h)
+        return step_linear(state, held_input, f, g)
+
+    def input(self, laplacian_rows: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """The inputs (R, dimensions, m) of the rows' agents from the team's samples (N, dimensions, n)."""
+        if self.double_integrator:
+            return consensus_input(self.gain[0], laplacian_rows, states[..., 0], states[..., 1])[..., None]
+        return linear_consensus_input(self.gain, laplacian_rows, states)
 
 
 def seconds(nanoseconds) -> np.ndarray | float:

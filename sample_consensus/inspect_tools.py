@@ -20,8 +20,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from . import protocol
+from .config import from_published
 from .errors import InputError
-from .simulate import disagreement, lyapunov
+from .simulate import state_disagreement, state_lyapunov
+from .state_layout import StateLayout
 
 
 class Inspector:
@@ -64,6 +66,17 @@ class Inspector:
             elif now and time.monotonic() - stable_since > 1.0:
                 break
         return [(name, list(types), pubs, subs) for name, types, pubs, subs in (last or [])]
+
+    def types_of(self, topic: str, wait: float) -> list[str]:
+        """The types of ``topic`` once a publisher of it is discovered, or [] after ``wait`` s.
+        Waits for this topic, not for the graph to settle: a late participant may hold it."""
+        deadline = time.monotonic() + wait
+        while self.context.ok() and time.monotonic() < deadline:
+            self.spin(0.1)
+            types = dict(self.node.get_topic_names_and_types()).get(topic)
+            if types and self.node.count_publishers(topic):
+                return list(types)
+        return []
 
 
 def message_type(name: str):
@@ -117,7 +130,7 @@ def echo(topic: str, count: int | None, wait: float, limit: int | None, out=sys.
     topic = topic if topic.startswith("/") else "/" + topic
     inspector = Inspector()
     try:
-        types = {name: types for name, types, _, _ in inspector.topics(wait)}.get(topic)
+        types = inspector.types_of(topic, wait)
         if not types:
             raise InputError(f"echo: no publisher of {topic} found within {wait:.0f} s in ROS_DOMAIN_ID "
                              f"{os.environ.get('ROS_DOMAIN_ID', '0')}")
@@ -141,6 +154,7 @@ class _TeamView:
 
     def __init__(self):
         self.config = None
+        self.layout = None
         self.transform = None
         self.phase = "no supervisor seen"
         self.sample = None
@@ -162,7 +176,8 @@ class _TeamView:
         values = protocol.status_values(msg)
         self.phase = msg.message
         if "config" in values and self.config is None:
-            self.config = json.loads(values["config"])
+            self.config = from_published(json.loads(values["config"]))
+            self.layout = StateLayout.of(self.config)
             self.transform = np.array(json.loads(values["transform"]))
 
     def on_sample(self, msg) -> None:
@@ -178,12 +193,12 @@ class _TeamView:
         if self.config is None:
             return
         try:
-            index, stamp, p, v = protocol.decode_state(msg, self.config["agents"], self.config["dimensions"])
+            index, stamp, values = protocol.decode_state(msg, self.config.agents, self.layout)
         except InputError:
             return
         states = self.states.setdefault(stamp, {})
-        states[index] = (p, v)
-        if len(states) == self.config["agents"]:
+        states[index] = values
+        if len(states) == self.config.agents:
             self.last_complete = (stamp, states)
             for old in [s for s in self.states if s < stamp]:
                 del self.states[old]
@@ -194,14 +209,15 @@ class _TeamView:
                  f"message rates: {rates}"]
         if self.last_complete is not None and self.config is not None:
             stamp, states = self.last_complete
-            n = self.config["agents"]
-            p = np.array([states[i][0] for i in range(n)])
-            v = np.array([states[i][1] for i in range(n)])
+            n = self.config.agents
+            team = np.array([self.layout.array(states[i]) for i in range(n)])     # (agents, dimensions, n)
             lines.append(f"at t = {stamp * 1e-9:.6f} s (sample {self.stamps.get(stamp)}): "
-                         f"disagreement {disagreement(p, v):.3e}   V {lyapunov(p, v, self.transform):.3e}")
-            lines.append(f"{'agent':>8} {'position [m]':>30} {'velocity [m/s]':>30}")
+                         f"disagreement {state_disagreement(team):.3e}   V {state_lyapunov(team, self.transform):.3e}")
+            columns = ["position [m]", "velocity [m/s]"][: team.shape[2]] if self.layout.per_axis else ["state, axis by axis"]
+            lines.append(f"{'agent':>8}" + "".join(f" {column:>30}" for column in columns))
             for i in range(min(n, 20)):
-                lines.append(f"{i:>8} {np.array2string(p[i], precision=4):>30} {np.array2string(v[i], precision=4):>30}")
+                cells = [team[i, :, c] for c in range(len(columns))] if self.layout.per_axis else [team[i].ravel()]
+                lines.append(f"{i:>8}" + "".join(f" {np.array2string(cell, precision=4):>30}" for cell in cells))
             if n > 20:
                 lines.append(f"... {n - 20} more agents")
         return "\n".join(lines)

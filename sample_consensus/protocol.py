@@ -14,6 +14,7 @@ consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transien
 consensus/states           sensor_msgs/JointState             reliable, volatile, 64     agents
                            stamp t_k, frame agent_<i>, one
                            joint per axis: p, v, held input
+                           (other models: state_layout.py)
 consensus/agent_status     diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
 consensus/run_status       diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
 =========================  =================================  =========================  ==========
@@ -26,7 +27,6 @@ topologies and status are transient-local so that a late subscriber sees the one
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from pathlib import Path
@@ -44,6 +44,7 @@ from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
+from .state_layout import StateLayout
 
 SAMPLE_TOPIC = "consensus/sample"
 TOPOLOGY_TOPIC = "consensus/topology"
@@ -51,7 +52,6 @@ STATES_TOPIC = "consensus/states"
 AGENT_STATUS_TOPIC = "consensus/agent_status"
 RUN_STATUS_TOPIC = "consensus/run_status"
 
-AXES = ("x", "y", "z")
 #: s between an agent process's "alive" statuses once the run has started.
 HEARTBEAT_PERIOD = 0.2
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
@@ -168,34 +168,30 @@ def decode_topology(msg: Image, agents: int) -> tuple[int, int, np.ndarray]:
 
 # --- agent state ------------------------------------------------------------------------------
 
-def state_message(index: int, stamp_ns: int, position, velocity, held_input) -> JointState:
-    """Agent ``index``'s sample at t_k; effort is the acceleration held over [t_{k-1}, t_k)."""
+def state_message(index: int, stamp_ns: int, state: np.ndarray, held_input: np.ndarray, layout: StateLayout) -> JointState:
+    """Agent ``index``'s sample at t_k, state (dimensions, n) and held input (dimensions, m), in
+    the joints of ``layout`` (state_layout.py): for the double integrator one joint per axis with
+    position, velocity, and as effort the acceleration held over [t_{k-1}, t_k)."""
     msg = JointState()
     msg.header.stamp = stamp(stamp_ns)
     msg.header.frame_id = agent_name(index)
-    msg.name = list(AXES[: len(position)])
-    msg.position = [float(v) for v in position]
-    msg.velocity = [float(v) for v in velocity]
-    msg.effort = [float(v) for v in held_input]
+    msg.name = layout.joint_names()
+    msg.position, msg.velocity, msg.effort = layout.encode(state, held_input)
     return msg
 
 
-def decode_state(msg: JointState, agents: int, dimensions: int) -> tuple[int, int, list, list]:
-    """(agent index, stamp ns, position, velocity), or InputError saying what is wrong.
-
-    Runs for every state every agent receives, so it checks with plain floats, not numpy.
-    """
+def decode_state(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, int, list]:
+    """(agent index, stamp ns, flat state values), or InputError saying what is wrong."""
     frame = msg.header.frame_id
     index = agent_index(frame, agents)
     if index is None:
         raise InputError(f"state: frame_id {frame!r} is not an agent of a team of {agents}")
-    position, velocity = list(msg.position), list(msg.velocity)
-    if len(position) != dimensions or len(velocity) != dimensions:
-        raise InputError(f"state from {frame}: {len(position)} axes, expected {dimensions}")
-    if not all(map(math.isfinite, position + velocity)):
-        raise InputError(f"state from {frame}: position and velocity must be finite")
+    try:
+        values = layout.decode(msg.position, msg.velocity)
+    except InputError as error:
+        raise InputError(f"state from {frame}: {error}") from None
     stamp_ns = msg.header.stamp.sec * NANOSECONDS_PER_SECOND + msg.header.stamp.nanosec
-    return index, stamp_ns, position, velocity
+    return index, stamp_ns, values
 
 
 def agent_index(name: str, agents: int) -> int | None:
@@ -272,12 +268,6 @@ def declare_checked(node: Node, name: str, default, kind: type, minimum: float |
     if minimum is not None and value < minimum:
         raise InputError(f"{name}: must be >= {minimum} (got {value})")
     return value
-
-
-def require_double_integrator(config: ExperimentConfig) -> None:
-    """The messages carry position and velocity per axis: the nodes run the double integrator."""
-    if not config.double_integrator:
-        raise InputError(f"model: the nodes run the double integrator; {config.model!r} runs in `simulate`")
 
 
 def resolve_shared_file(path: str) -> Path:

@@ -77,3 +77,14 @@ def initial_state(config: ExperimentConfig, run: int = 0) -> tuple[np.ndarray, n
     position = rng.uniform(-config.initial_position_spread, config.initial_position_spread, shape)
     velocity = rng.uniform(-config.initial_velocity_spread, config.initial_velocity_spread, shape)
     return position, velocity
+
+
+def initial_model_state(config: ExperimentConfig, states: int, run: int = 0) -> np.ndarray:
+    """``initial_state`` for a model of ``states`` per axis, (agents, dimensions, n): the position
+    is the first state, the velocity the second, any further state starts at 0."""
+    position, velocity = initial_state(config, run)
+    state = np.zeros((config.agents, config.dimensions, states))
+    state[..., 0] = position
+    if states > 1:
+        state[..., 1] = velocity
+    return state

@@ -14,7 +14,7 @@ import numpy as np
 from .config import ExperimentConfig
 from .dynamics import consensus_input, seconds, step_double_integrator
 from .topology import laplacian
-from .schedule import Schedule, draw_schedule, initial_state
+from .schedule import Schedule, draw_schedule, initial_model_state, initial_state
 
 
 def disagreement(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
@@ -36,6 +36,18 @@ def lyapunov(position: np.ndarray, velocity: np.ndarray, transform: np.ndarray) 
     y0 = t_inv[0, 0] * dp + t_inv[0, 1] * dv
     y1 = t_inv[1, 0] * dp + t_inv[1, 1] * dv
     return np.sqrt((y0 * y0 + y1 * y1).sum(axis=(-2, -1)))
+
+
+def state_disagreement(state: np.ndarray) -> np.ndarray:
+    """``disagreement`` for states of any model, (..., agents, dimensions, n)."""
+    spread = state.max(axis=-3) - state.min(axis=-3)
+    return spread.reshape(*spread.shape[:-2], -1).max(axis=-1)
+
+
+def state_lyapunov(state: np.ndarray, transform: np.ndarray) -> np.ndarray:
+    """``lyapunov`` for states of any model, (..., agents, dimensions, n)."""
+    e = (state - state.mean(axis=-3, keepdims=True)) @ np.linalg.inv(transform).T
+    return np.sqrt((e * e).sum(axis=(-3, -2, -1)))
 
 
 @dataclass
@@ -72,24 +84,17 @@ def simulate_linear(config: ExperimentConfig, a, b, gain, transform, runs: int =
     Each step takes F(h), G(h) from one batched matrix exponential (``zoh``). The double
     integrator has its own faster path, ``simulate``, which this one reproduces (a test).
     """
-    from .dynamics import zoh
+    from .dynamics import linear_consensus_input, step_linear, zoh
 
     a, b, gain = np.asarray(a, float), np.asarray(b, float), np.atleast_2d(gain)
     n = a.shape[0]
     schedules = draw_runs(config, runs, file_topologies)
     h = seconds(np.stack([s.h_ns for s in schedules]))
     topology_index = np.stack([s.topology_index for s in schedules])
-    rng_states = [initial_state(config, run) for run in range(runs)]
-    state = np.zeros((runs, config.agents, config.dimensions, n))
-    state[..., 0] = np.stack([p for p, _ in rng_states])
-    if n > 1:
-        state[..., 1] = np.stack([v for _, v in rng_states])
-    t_inv = np.linalg.inv(transform)
+    state = np.stack([initial_model_state(config, n, run) for run in range(runs)])
 
     def records(x):
-        spread = (x.max(axis=1) - x.min(axis=1)).reshape(runs, -1).max(axis=1)
-        e = (x - x.mean(axis=1, keepdims=True)) @ t_inv.T
-        return spread, np.sqrt((e * e).sum(axis=(1, 2, 3)))
+        return state_disagreement(x), state_lyapunov(x, transform)
 
     record_d, record_v = np.empty((runs, config.steps + 1)), np.empty((runs, config.steps + 1))
     record_d[:, 0], record_v[:, 0] = records(state)
@@ -99,8 +104,8 @@ def simulate_linear(config: ExperimentConfig, a, b, gain, transform, runs: int =
         if in_force is None or np.any(topology_index[:, k] != topology_index[:, k - 1]):
             in_force = laplacian(np.stack([s.weights[s.topology_index[k]] for s in schedules]))
         f, g = zoh(a, b, h[:, k])                                     # (runs, n, n), (runs, n, m)
-        u = -np.einsum("rij,rjdm->ridm", in_force, state @ gain.T)    # (runs, agents, dims, m)
-        state = state @ np.swapaxes(f, -1, -2)[:, None] + u @ np.swapaxes(g, -1, -2)[:, None]
+        u = linear_consensus_input(gain, in_force, state)             # (runs, agents, dims, m)
+        state = step_linear(state, u, f[:, None], g[:, None])
         record_d[:, k + 1], record_v[:, k + 1] = records(state)
         if save_trajectories:
             trajectory.append(state)

@@ -28,12 +28,13 @@ from std_msgs.msg import UInt64MultiArray
 
 from . import __version__, protocol
 from .certificate import certify
-from .design import controller
+from .controller import agent_law
 from .dynamics import seconds
 from .errors import InputError
 from .schedule import draw_schedule
-from .simulate import disagreement, lyapunov
+from .simulate import SimulationResult, state_disagreement, state_lyapunov
 from .spin import node_main
+from .state_layout import StateLayout
 from .topology import nonzero_spectrum, random_topologies, validate_topology
 
 LOSS_POLICIES = ("abort", "drop")
@@ -45,7 +46,6 @@ class SupervisorNode(Node):
     def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "supervisor"):
         super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
         self.config = protocol.declare_experiment(self)
-        protocol.require_double_integrator(self.config)
         self.paced = protocol.declare_checked(self, "paced", False, bool)
         self.time_scale = protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)
@@ -55,10 +55,12 @@ class SupervisorNode(Node):
         if self.on_agent_loss not in LOSS_POLICIES:
             raise InputError(f"on_agent_loss: must be one of {', '.join(LOSS_POLICIES)} (got {self.on_agent_loss!r})")
         self.observers = self._observers()
-        self.gain, self.transform = controller(self.config.region, self.config.gain)
-        self.certificate = certify(self.gain, self.transform, self.config.region)
+        law, self.transform = agent_law(self.config)
+        self.gain = law.gain[0] if law.double_integrator else law.gain
+        self.certificate = certify(law.gain, self.transform, self.config.region, law.a, law.b)
         if not self.certificate.certified:
             raise InputError(f"gain {self.gain.tolist()} is not certified for {self.config.region}")
+        self.layout = StateLayout.of(self.config)
         self.file_topologies = self.config.topologies_from_file()
         self.schedule = draw_schedule(self.config, file_topologies=self.file_topologies)
         for index, weights in enumerate(self.schedule.weights):
@@ -66,8 +68,7 @@ class SupervisorNode(Node):
         self.stamps_ns = self.schedule.stamps_ns
 
         n, d, steps = self.config.agents, self.config.dimensions, self.config.steps
-        self.position = np.full((steps + 1, n, d), np.nan)
-        self.velocity = np.full((steps + 1, n, d), np.nan)
+        self.state = np.full((steps + 1, n, d, self.layout.states), np.nan)
         self.active = np.ones(n, dtype=bool)
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
@@ -223,7 +224,7 @@ class SupervisorNode(Node):
         if self.phase != "running":
             return
         try:
-            index, stamp_ns, position, velocity = protocol.decode_state(msg, self.config.agents, self.config.dimensions)
+            index, stamp_ns, values = protocol.decode_state(msg, self.config.agents, self.layout)
         except InputError as error:
             self._count_drop("malformed state", str(error))
             return
@@ -235,17 +236,16 @@ class SupervisorNode(Node):
         if not self.active[index]:
             self._count_drop("state of a dropped agent", f"{msg.header.frame_id} at t={stamp_ns} ns")
             return
-        if not np.isnan(self.position[k, index, 0]):
-            same = self.position[k, index].tolist() == position and self.velocity[k, index].tolist() == velocity
+        if not np.isnan(self.state[k, index, 0, 0]):
+            same = self.state[k, index].ravel().tolist() == values
             self._count_drop("duplicate state" if same else "conflicting duplicate", f"{msg.header.frame_id} at t={stamp_ns} ns")
             return
-        self.position[k, index] = position
-        self.velocity[k, index] = velocity
+        self.state[k, index] = self.layout.array(values)
         if self._complete(k):
             self._sample_complete(k)
 
     def _complete(self, k: int) -> bool:
-        return not np.isnan(self.position[k, self.active, 0]).any()
+        return not np.isnan(self.state[k, self.active, 0, 0]).any()
 
     def _count_drop(self, cause: str, detail: str) -> None:
         """Count a dropped message; log it at most once a second per cause."""
@@ -255,8 +255,8 @@ class SupervisorNode(Node):
     def _sample_complete(self, k: int) -> None:
         team = self.active
         self.completed = k + 1
-        self.disagreement.append(float(disagreement(self.position[k, team], self.velocity[k, team])))
-        self.lyapunov.append(float(lyapunov(self.position[k, team], self.velocity[k, team], self.transform)))
+        self.disagreement.append(float(state_disagreement(self.state[k, team])))
+        self.lyapunov.append(float(state_lyapunov(self.state[k, team], self.transform)))
         self._progress(k)
         if k == self.config.steps or self.disagreement[-1] < self.config.tolerance:
             self._finish("finished", "")
@@ -286,7 +286,7 @@ class SupervisorNode(Node):
         waited = now - self._published_wall
         if waited <= self.agent_timeout:
             return
-        missing = self.active & np.isnan(self.position[k, :, 0])
+        missing = self.active & np.isnan(self.state[k, :, 0, 0])
         lost = [int(i) for i in np.flatnonzero(missing & (now - self.last_heard > self.agent_timeout))]
         if not lost:
             if waited > 5 * self.agent_timeout:
@@ -387,19 +387,31 @@ class SupervisorNode(Node):
             if self.out_dir:
                 self.write_outputs(Path(self.out_dir))
 
+    @property
+    def position(self) -> np.ndarray:
+        """(steps + 1, agents, dimensions), m; NaN where no state came."""
+        return self.state[..., 0]
+
+    @property
+    def velocity(self) -> np.ndarray | None:
+        return self.state[..., 1] if self.layout.states > 1 else None
+
     def trajectories(self) -> dict[str, np.ndarray]:
-        """The simulator's trajectory schema, with one run and the samples completed.
+        """The simulator's trajectory schema (``simulate``'s for the double integrator,
+        ``simulate_linear``'s with ``state`` for other models), one run, the samples completed.
 
         A dropped agent's states after it left are NaN; disagreement and V are over the team.
         """
         completed = self.completed
         intervals = max(completed - 1, 0)
-        return {
-            "h": seconds(self.schedule.h_ns[:intervals])[None],
-            "position": self.position[None, :completed], "velocity": self.velocity[None, :completed],
-            "weights": self.schedule.weights[None], "topology_index": self.schedule.topology_index[None, :intervals],
-            "disagreement": np.array(self.disagreement)[None], "lyapunov": np.array(self.lyapunov)[None],
-        }
+        state = self.state[None, :completed]
+        result = SimulationResult(
+            h=seconds(self.schedule.h_ns[:intervals])[None], disagreement=np.array(self.disagreement)[None],
+            lyapunov=np.array(self.lyapunov)[None], topology_index=self.schedule.topology_index[None, :intervals],
+            weights=self.schedule.weights[None], position=state[..., 0],
+            velocity=state[..., 1] if self.layout.states > 1 else None,
+            state=None if self.config.double_integrator else state)
+        return result.trajectories()
 
     def write_outputs(self, out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)

@@ -111,12 +111,10 @@ def test_certify_and_synthesize_commands_for_other_models(tmp_path):
     assert data["certified"] and data["certified_rate"] > 0 and np.array(data["T"]).shape == (2, 2)
 
 
-def test_nodes_refuse_models_other_than_the_double_integrator(tmp_path):
+def test_simulate_command_synthesises_the_gain_of_other_models(tmp_path):
     config = tmp_path / "vehicle.yaml"
     config.write_text("/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    lambda_min: 0.5\n"
                       "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: vehicle\n")
-    out = cli("run", config, "--out", tmp_path / "out")
-    assert out.returncode == 2 and "the nodes run the double integrator" in out.stderr
     simulated = cli("simulate", config, "--runs", 2, "--out", tmp_path / "sim")
     assert simulated.returncode == 0, simulated.stderr
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())

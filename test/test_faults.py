@@ -32,6 +32,14 @@ def matches_simulator(supervisor, config):
     np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
 
 
+def joint_state(index, stamp_ns, position, velocity):
+    """A state message of any shape, as a faulty or hostile node could send it."""
+    msg = JointState(position=position, velocity=velocity)
+    msg.header.stamp = protocol.stamp(stamp_ns)
+    msg.header.frame_id = protocol.agent_name(index)
+    return msg
+
+
 class Intruder(Node):
     """On every sample, publishes hostile states stamped at (or near) that sample's instant."""
 
@@ -45,13 +53,13 @@ class Intruder(Node):
     def on_sample(self, msg):
         k, t, _ = protocol.decode_sample(msg)
         bad = [
-            protocol.state_message(1, t, [float("nan"), 0.0], [0.0, 0.0], [0.0, 0.0]),      # NaN
-            protocol.state_message(1, t, [float("inf"), 0.0], [0.0, 0.0], [0.0, 0.0]),      # inf
-            protocol.state_message(2, t, [0.0], [0.0], [0.0]),                              # wrong axes
-            protocol.state_message(99, t, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),              # unknown agent
-            protocol.state_message(3, t + 1, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),           # not a sample
+            joint_state(1, t, [float("nan"), 0.0], [0.0, 0.0]),      # NaN
+            joint_state(1, t, [float("inf"), 0.0], [0.0, 0.0]),      # inf
+            joint_state(2, t, [0.0], [0.0]),                              # wrong axes
+            joint_state(99, t, [0.0, 0.0], [0.0, 0.0]),              # unknown agent
+            joint_state(3, t + 1, [0.0, 0.0], [0.0, 0.0]),           # not a sample
         ]
-        not_an_agent = protocol.state_message(0, t, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+        not_an_agent = joint_state(0, t, [0.0, 0.0], [0.0, 0.0])
         not_an_agent.header.frame_id = "robot_0"
         for m in [*bad, not_an_agent]:
             self.publisher.publish(m)

@@ -9,6 +9,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
+from sample_consensus.state_layout import StateLayout
 from sample_consensus.config import load_config
 from sample_consensus.design import Region
 from sample_consensus.errors import InputError
@@ -97,10 +98,11 @@ def test_state_decoder(frame, position, velocity, sec, nanosec):
     msg.header.frame_id = frame
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     try:
-        index, stamp, p, v = protocol.decode_state(msg, 4, 2)
+        index, stamp, values = protocol.decode_state(msg, 4, StateLayout(2, 2, 1))
     except InputError:
         return
-    assert 0 <= index < 4 and len(p) == len(v) == 2 and all(map(math.isfinite, p + v))
+    assert 0 <= index < 4 and len(values) == 4 and all(map(math.isfinite, values))
+    assert values == [position[0], velocity[0], position[1], velocity[1]]
     assert stamp == sec * 10**9 + nanosec
 
 
@@ -108,7 +110,7 @@ def test_a_fuzzed_agent_state_example_is_refused_clearly():
     msg = JointState(position=[1.0, float("nan")], velocity=[0.0, 0.0])
     msg.header.frame_id = "agent_1"
     try:
-        protocol.decode_state(msg, 4, 2)
+        protocol.decode_state(msg, 4, StateLayout(2, 2, 1))
     except InputError as error:
         assert "must be finite" in str(error)
     else:

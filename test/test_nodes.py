@@ -13,6 +13,7 @@ from sample_consensus.design import controller
 from sample_consensus.launch import run_in_process
 from sample_consensus.schedule import draw_schedule, initial_state
 from sample_consensus.simulate import simulate
+from sample_consensus.state_layout import StateLayout
 
 
 def reference(config):
@@ -102,8 +103,9 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     stamps = [int(s) for s in schedule.stamps_ns]
     samples = [protocol.sample_message(k, stamps[k], min(k, 2)) for k in range(4)]
     others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k) for k in range(3)]
-    others += [protocol.state_message(j, stamps[k], position[k, j], velocity[k, j], [0.0])
-               for k in range(4) for j in range(1, 4)]
+    layout = StateLayout(1, 2, 1)
+    others += [protocol.state_message(j, stamps[k], np.stack([position[k, j], velocity[k, j]], -1), np.zeros((1, 1)),
+                                      layout) for k in range(4) for j in range(1, 4)]
     rng = random.Random(seed)
     rng.shuffle(others)
     slots = set(rng.sample(range(len(samples) + len(others)), len(samples)))

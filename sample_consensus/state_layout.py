@@ -1,0 +1,78 @@
+"""How one agent's sampled state fills the arrays of a sensor_msgs/JointState. No ROS import.
+
+Models with at most two states and one input per axis (the double integrator, the damped double
+integrator, the single integrator) use one joint per axis, named x, y, z: ``position`` is the
+first state (m), ``velocity`` the second (m/s, empty for one state) and ``effort`` the input held
+over the interval that ended at the stamp. Any other model (the vehicle, a custom (A, B)) uses one
+joint per axis and state, named "x/0", "x/1", ...: ``position`` carries the state's value and
+``velocity`` and ``effort`` are empty. Decoded, a state is always the flat list of its values,
+axis by axis: (x_0, x_1, ..., y_0, ...).
+
+The agents, the supervisor, the inspector and the bag analysis all read states through this.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    dimensions: int
+    states: int     # n, per axis
+    inputs: int     # m, per axis
+
+    @classmethod
+    def of(cls, config) -> "StateLayout":
+        a, b = config.system()
+        return cls(config.dimensions, a.shape[0], b.shape[1])
+
+    @property
+    def per_axis(self) -> bool:
+        """One joint per axis (position, velocity, effort); else one per axis and state."""
+        return self.states <= 2 and self.inputs == 1
+
+    @property
+    def size(self) -> int:
+        return self.dimensions * self.states
+
+    def joint_names(self) -> list[str]:
+        axes = AXES[: self.dimensions]
+        return list(axes) if self.per_axis else [f"{axis}/{c}" for axis in axes for c in range(self.states)]
+
+    def encode(self, state: np.ndarray, held_input: np.ndarray) -> tuple[list, list, list]:
+        """(position, velocity, effort) for a state (dimensions, n) and a held input (dimensions, m)."""
+        if not self.per_axis:
+            return [float(v) for v in np.ravel(state)], [], []
+        velocity = [float(v) for v in state[:, 1]] if self.states == 2 else []
+        return [float(v) for v in state[:, 0]], velocity, [float(v) for v in held_input[:, 0]]
+
+    def decode(self, position, velocity) -> list[float]:
+        """The flat state, or InputError saying what does not fit. Runs for every state every
+        agent receives, so it works on plain floats."""
+        position, velocity = list(position), list(velocity)
+        if self.per_axis:
+            expected = self.dimensions if self.states == 2 else 0
+            if len(position) != self.dimensions or len(velocity) != expected:
+                raise InputError(f"{len(position)} positions and {len(velocity)} velocities, "
+                                 f"expected {self.dimensions} and {expected}")
+            values = position if self.states == 1 else [v for pair in zip(position, velocity) for v in pair]
+        else:
+            if len(position) != self.size or velocity:
+                raise InputError(f"{len(position)} state values and {len(velocity)} velocities, "
+                                 f"expected {self.size} and 0")
+            values = position
+        if not all(map(math.isfinite, values)):
+            raise InputError("state values must be finite")
+        return values
+
+    def array(self, values) -> np.ndarray:
+        """A decoded state as (dimensions, n)."""
+        return np.asarray(values, dtype=float).reshape(self.dimensions, self.states)

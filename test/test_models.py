@@ -1,0 +1,111 @@
+"""Agent nodes running models other than the double integrator, and the state layout they use."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from sample_consensus import protocol
+from sample_consensus.config import from_mapping, load_config
+from sample_consensus.errors import InputError
+from sample_consensus.launch import run_in_process
+from sample_consensus.models import model_matrices
+from sample_consensus.simulate import simulate_linear
+from sample_consensus.state_layout import StateLayout
+from sample_consensus.synthesis import synthesize
+from conftest import CONFIG_DIR
+
+REGION = dict(hmax=0.5, lambda_min=0.5, lambda_max=4.0)
+
+
+@pytest.mark.parametrize("dimensions,states,inputs", [(1, 1, 1), (2, 2, 1), (3, 2, 1), (2, 3, 1), (1, 2, 2), (3, 4, 2)])
+def test_state_layout_round_trip_and_joint_state_convention(dimensions, states, inputs):
+    layout = StateLayout(dimensions, states, inputs)
+    rng = np.random.default_rng(states)
+    state, held = rng.normal(size=(dimensions, states)), rng.normal(size=(dimensions, inputs))
+    msg = protocol.state_message(2, 5, state, held, layout)
+    # JointState: each of position, velocity, effort is empty or as long as name
+    assert all(len(array) in (0, len(msg.name)) for array in (msg.position, msg.velocity, msg.effort))
+    assert len(set(msg.name)) == len(msg.name)
+    index, stamp_ns, values = protocol.decode_state(msg, 3, layout)
+    assert (index, stamp_ns) == (2, 5) and values == state.ravel().tolist()
+    if layout.per_axis:  # one joint per axis, the held input as effort
+        assert list(msg.name) == ["x", "y", "z"][:dimensions] and list(msg.effort) == held[:, 0].tolist()
+        assert list(msg.position) == state[:, 0].tolist()
+
+
+def test_state_layout_refuses_a_state_of_another_model():
+    vehicle, double_integrator = StateLayout(2, 3, 1), StateLayout(2, 2, 1)
+    msg = protocol.state_message(0, 1, np.zeros((2, 2)), np.zeros((2, 1)), double_integrator)
+    with pytest.raises(InputError, match="expected 6 and 0"):
+        protocol.decode_state(msg, 3, vehicle)
+    not_finite = JointState(position=[0.0, 1.0, float("nan")] * 2)
+    not_finite.header.frame_id = "agent_1"
+    with pytest.raises(InputError, match="must be finite"):
+        protocol.decode_state(not_finite, 3, vehicle)
+
+
+def certified_config(model, **extra):
+    """A config of ``model`` with K and T from the synthesis (an independent computation)."""
+    a, b = model_matrices(model, time_constant=extra.get("time_constant", 0.5))
+    result = synthesize(from_mapping(dict(agents=2, dimensions=1, switch_every=1, steps=1, seed=0, **REGION)).region, a, b)
+    assert result.verification.certified
+    return dict(model=model, gain=result.gain.ravel().tolist(), transform=result.transform.ravel().tolist(), **extra)
+
+
+@pytest.mark.parametrize("model", [
+    dict(model="single_integrator", gain=[0.9], transform=[1.0]),   # |1 - 0.9 h lambda| <= 0.8 on the region
+    "damped_double_integrator",
+    "vehicle",
+])
+def test_nodes_run_other_models_exactly_as_the_simulator(model):
+    model = model if isinstance(model, dict) else certified_config(model, time_constant=0.3)
+    config = from_mapping(dict(agents=5, dimensions=2, switch_every=4, steps=60, seed=13, **REGION, **model))
+    supervisor = run_in_process(config, timeout=60)
+    assert supervisor.report["outcome"] == "finished" and supervisor.report["dropped_messages"] == {}
+    a, b = config.system()
+    gain, transform = np.array(config.gain).reshape(b.shape[1], -1), np.array(config.transform).reshape(a.shape)
+    expected = simulate_linear(config, a, b, gain, transform, save_trajectories=True)
+    got = supervisor.trajectories()
+    np.testing.assert_allclose(got["state"], expected.state, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(got["h"], expected.h)
+    assert np.all(np.diff(got["lyapunov"][0]) < 0)
+
+
+def cli(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "sample_consensus.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_vehicle_team_in_processes_is_recorded_and_reproduced_from_its_bag(tmp_path):
+    config_file = CONFIG_DIR / "vehicle.yaml"
+    out = cli("run", config_file, "--steps", 80, "--agents-per-process", 2, "--record", tmp_path / "bag",
+              "--out", tmp_path / "run")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["outcome"] == "finished" and summary["lyapunov_decreased_every_sample"] is True
+    config = load_config(config_file, steps=80)
+    a, b = config.system()
+    expected = simulate_linear(config, a, b, np.array(summary["K"]), np.array(summary["T"]), save_trajectories=True)
+    data = np.load(tmp_path / "run" / "trajectories.npz")
+    assert data["state"].shape == (1, 81, 6, 2, 3)
+    np.testing.assert_allclose(data["state"], expected.state, rtol=1e-9, atol=1e-12)
+    analysis = cli("analyze", tmp_path / "bag", "--json")
+    assert analysis.returncode == 0, analysis.stderr
+    report = json.loads(analysis.stdout)
+    assert report["simulator_agrees"] is True and report["samples"] == 81
+
+
+def test_nodes_ask_for_k_and_t_of_other_models(tmp_path):
+    config = tmp_path / "vehicle.yaml"
+    config.write_text("/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    lambda_min: 0.5\n"
+                      "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: vehicle\n")
+    out = cli("run", config, "--out", tmp_path / "out")
+    assert out.returncode == 2 and "the nodes need K and T in the config" in out.stderr
+    not_certified = config.read_text() + "    gain: [5.0, 5.0, 5.0]\n    transform: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
+    config.write_text(not_certified)
+    out = cli("run", config, "--out", tmp_path / "out")
+    assert out.returncode == 2 and "not certified" in out.stderr
