@@ -50,7 +50,9 @@ def test_state_layout_refuses_a_state_of_another_model():
 
 def certified_config(model, **extra):
     """A config of ``model`` with K and T from the synthesis (an independent computation)."""
-    a, b = model_matrices(model, time_constant=extra.get("time_constant", 0.5))
+    a, b = model_matrices(model, time_constant=extra.get("time_constant", 0.5), a=extra.get("A"), b=extra.get("B"))
+    if model == "custom":
+        extra = dict(extra, A=np.ravel(a).tolist(), B=np.ravel(b).tolist())
     result = synthesize(from_mapping(dict(agents=2, dimensions=1, switch_every=1, steps=1, seed=0, **REGION)).region, a, b)
     assert result.verification.certified
     return dict(model=model, gain=result.gain.ravel().tolist(), transform=result.transform.ravel().tolist(), **extra)
@@ -58,11 +60,12 @@ def certified_config(model, **extra):
 
 @pytest.mark.parametrize("model", [
     dict(model="single_integrator", gain=[0.9], transform=[1.0]),   # |1 - 0.9 h lambda| <= 0.8 on the region
-    "damped_double_integrator",
-    "vehicle",
+    ("damped_double_integrator", {}),
+    ("vehicle", dict(time_constant=0.3)),
+    ("custom", dict(A=[[0.0, 1.0], [0.0, 0.0]], B=[[1.0, 0.0], [0.0, 1.0]])),   # two inputs per axis
 ])
 def test_nodes_run_other_models_exactly_as_the_simulator(model):
-    model = model if isinstance(model, dict) else certified_config(model, time_constant=0.3)
+    model = model if isinstance(model, dict) else certified_config(model[0], **model[1])
     config = from_mapping(dict(agents=5, dimensions=2, switch_every=4, steps=60, seed=13, **REGION, **model))
     supervisor = run_in_process(config, timeout=60)
     assert supervisor.report["outcome"] == "finished" and supervisor.report["dropped_messages"] == {}
