@@ -170,10 +170,17 @@ class AgentNode(Node):
 
     def _route_around(self, missing: list[int]) -> bool:
         """Blocked on neighbours that a newer topology (a later sample re-issued after a drop) has
-        removed from the team: compute this input with that topology instead. True if so."""
+        removed from the team: compute this input with that topology instead. True if so.
+
+        Only a re-issue (a sample queued twice) says that an agent left: a scheduled switch at the
+        next sample does not, and the neighbours' states of this instant may still be on their way.
+        """
         k, stamp_ns, topology_id = self.current
-        for _, _, newer in self.pending_samples:
-            if newer > topology_id and newer in self.rows:
+        queued = set()
+        for later, _, newer in self.pending_samples:
+            reissued = later in queued
+            queued.add(later)
+            if reissued and newer > topology_id and newer in self.rows:
                 row = self.rows[newer][0][0]
                 if all(row[j] == 0 for j in missing) and row.any():
                     self.current = (k, stamp_ns, newer)

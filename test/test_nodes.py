@@ -88,14 +88,15 @@ def context():
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(16))
 def test_agent_result_does_not_depend_on_message_order(context, seed):
     """Samples, topologies and neighbour states of 4 samples, switching every sample, shuffled.
 
     Only the samples keep their order (one reliable publisher: DDS keeps it); topologies and
-    states arrive in any order relative to them and to each other.
+    states arrive in any order relative to them and to each other. Six agents: their random
+    topologies are not complete, so a neighbour at sample k may be none at k + 1.
     """
-    config = from_mapping(dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=6.0,
+    config = from_mapping(dict(agents=6, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=6.0,
                                switch_every=1, steps=3, seed=seed))
     expected = reference(config)
     position, velocity = expected.position[0], expected.velocity[0]
@@ -105,7 +106,7 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k) for k in range(3)]
     layout = StateLayout(1, 2, 1)
     others += [protocol.state_message(j, stamps[k], np.stack([position[k, j], velocity[k, j]], -1), np.zeros((1, 1)),
-                                      layout) for k in range(4) for j in range(1, 4)]
+                                      layout) for k in range(4) for j in range(1, 6)]
     rng = random.Random(seed)
     rng.shuffle(others)
     slots = set(rng.sample(range(len(samples) + len(others)), len(samples)))
