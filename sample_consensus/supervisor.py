@@ -38,6 +38,10 @@ from .state_layout import StateLayout
 from .topology import nonzero_spectrum, random_topologies, validate_topology
 
 LOSS_POLICIES = ("abort", "drop")
+#: What the ROS graph calls a node whose name discovery has not brought yet.
+UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
+#: Heartbeats (0.5 s apart) a publisher may stay nameless before it counts as foreign.
+UNNAMED_CHECKS = 4
 
 
 class SupervisorNode(Node):
@@ -79,6 +83,7 @@ class SupervisorNode(Node):
         self.dropped = protocol.DropCounter()
         self.events: list[dict] = []
         self.foreign_publishers: set[tuple[str, str]] = set()
+        self._unnamed_checks: dict[str, int] = {}           # topic -> checks in a row with a nameless publisher
         self.k = -1                          # last sample published
         self.topology_id = -1                # last topology published
         self.in_force: np.ndarray | None = None
@@ -150,7 +155,12 @@ class SupervisorNode(Node):
             self._abort(f"{msg.name} failed: {msg.message}")
 
     def _check_foreign_publishers(self) -> None:
-        """Publishers that are not the team's: an impostor shows as an extra endpoint."""
+        """Publishers that are not the team's: an impostor shows as an extra endpoint.
+
+        The graph can know an endpoint before the name of its node (it then says
+        _NODE_NAME_UNKNOWN_): such an endpoint counts as foreign only once it has stayed nameless
+        for UNNAMED_CHECKS checks in a row (a non-ROS writer, say), not on its first sight.
+        """
         own = {protocol.agent_name(i) for i in range(self.config.agents)}
         for topic, allowed in ((protocol.STATES_TOPIC, own), (protocol.SAMPLE_TOPIC, {self.get_name()}),
                                (protocol.TOPOLOGY_TOPIC, {self.get_name()})):
@@ -158,6 +168,10 @@ class SupervisorNode(Node):
             per_node: dict[str, int] = {}
             for info in infos:
                 per_node[info.node_name] = per_node.get(info.node_name, 0) + 1
+            unnamed = UNNAMED_NODE in per_node
+            self._unnamed_checks[topic] = self._unnamed_checks.get(topic, 0) + 1 if unnamed else 0
+            if unnamed and self._unnamed_checks[topic] < UNNAMED_CHECKS:
+                del per_node[UNNAMED_NODE]
             for node, count in per_node.items():
                 if (node not in allowed or count > 1) and (topic, node) not in self.foreign_publishers:
                     self.foreign_publishers.add((topic, node))
@@ -231,14 +245,14 @@ class SupervisorNode(Node):
         self.last_heard[index] = time.monotonic()
         k = self.k
         if stamp_ns != self.stamps_ns[k]:
-            self._count_drop("state not of the current sample", f"{msg.header.frame_id} at t={stamp_ns} ns")
+            self._count_drop("state not of the current sample", f"{protocol.agent_name(index)} at t={stamp_ns} ns")
             return
         if not self.active[index]:
-            self._count_drop("state of a dropped agent", f"{msg.header.frame_id} at t={stamp_ns} ns")
+            self._count_drop("state of a dropped agent", f"{protocol.agent_name(index)} at t={stamp_ns} ns")
             return
         if not np.isnan(self.state[k, index, 0, 0]):
             same = self.state[k, index].ravel().tolist() == values
-            self._count_drop("duplicate state" if same else "conflicting duplicate", f"{msg.header.frame_id} at t={stamp_ns} ns")
+            self._count_drop("duplicate state" if same else "conflicting duplicate", f"{protocol.agent_name(index)} at t={stamp_ns} ns")
             return
         self.state[k, index] = self.layout.array(values)
         if self._complete(k):

@@ -95,6 +95,34 @@ def test_an_impostor_node_named_like_an_agent_is_detected():
     assert any(e["node"] == "agent_3" and e["publishers"] == 2 for e in events)
 
 
+def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stays_nameless():
+    from types import SimpleNamespace
+
+    import rclpy
+
+    from sample_consensus.supervisor import UNNAMED_CHECKS, UNNAMED_NODE, SupervisorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        supervisor = SupervisorNode(context=context, parameter_overrides=protocol.experiment_overrides(from_mapping(CONFIG)))
+        named = [SimpleNamespace(node_name=f"agent_{i}") for i in range(5)]
+        graph = {"/" + protocol.STATES_TOPIC: named + [SimpleNamespace(node_name=UNNAMED_NODE)]}
+        supervisor.get_publishers_info_by_topic = lambda topic: graph.get(topic, [])
+        for _ in range(UNNAMED_CHECKS - 1):
+            supervisor._check_foreign_publishers()
+        assert supervisor.events == []                       # discovery may still bring its name
+        graph["/" + protocol.STATES_TOPIC] = named           # it did: nothing to report
+        supervisor._check_foreign_publishers()
+        graph["/" + protocol.STATES_TOPIC] = named + [SimpleNamespace(node_name=UNNAMED_NODE)]
+        for _ in range(UNNAMED_CHECKS):
+            supervisor._check_foreign_publishers()
+        assert [e["node"] for e in supervisor.events] == [UNNAMED_NODE]  # nameless for good: foreign
+        supervisor.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 class TopologyInjector(Node):
     """Publishes, under the ids the supervisor will use, topologies outside the certified region."""
 
