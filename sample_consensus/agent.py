@@ -128,7 +128,8 @@ class AgentNode(Node):
                       f"{frame} at t={stamp_ns} ns" + ("" if same else ": a second sender claims this agent"))
             return
         states[index] = values
-        self._advance()
+        if self.current is not None and self.current[1] == stamp_ns:
+            self._advance()  # a state of another instant changes nothing until its sample starts
 
     # --- the sampled law ------------------------------------------------------------------------
 
@@ -253,7 +254,7 @@ class AgentHost(Node):
         self.topology_subscription = self.create_subscription(
             Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_READER_QOS)
         self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS)
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True)
         self.run_subscription = self.create_subscription(
             DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
         self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
@@ -338,14 +339,15 @@ class AgentHost(Node):
         for agent in self.agents:
             agent.take_topology(topology_id, weights)
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            index, stamp_ns, values = protocol.decode_state(msg, self.config.agents, self.agents[0].layout)
+            index, stamp_ns, values = protocol.decode_serialized_state(data, self.config.agents, self.agents[0].layout)
         except InputError as error:
             self._drop_all("malformed state", str(error))
             return
+        frame = protocol.agent_name(index)
         for agent in self.agents:
-            agent.take_state(index, stamp_ns, values, msg.header.frame_id)
+            agent.take_state(index, stamp_ns, values, frame)
 
 
 def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:

@@ -43,6 +43,7 @@ from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
 from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
+from .cdr import decode_joint_state
 from .errors import InputError
 from .state_layout import StateLayout
 
@@ -182,15 +183,28 @@ def state_message(index: int, stamp_ns: int, state: np.ndarray, held_input: np.n
 
 def decode_state(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, int, list]:
     """(agent index, stamp ns, flat state values), or InputError saying what is wrong."""
-    frame = msg.header.frame_id
+    stamp_ns = msg.header.stamp.sec * NANOSECONDS_PER_SECOND + msg.header.stamp.nanosec
+    return _checked_state(msg.header.frame_id, stamp_ns, msg.position, msg.velocity, agents, layout)
+
+
+def decode_serialized_state(data: bytes, agents: int, layout: StateLayout) -> tuple[int, int, list]:
+    """``decode_state`` of a state taken as bytes (a subscription with raw=True): the agents and
+    the supervisor read every state of every sample, and skip building a message object."""
+    fields = decode_joint_state(data)
+    stamp_ns = fields.sec * NANOSECONDS_PER_SECOND + fields.nanosec
+    return _checked_state(fields.frame_id, stamp_ns, fields.position, fields.velocity, agents, layout)
+
+
+def _checked_state(frame: str, stamp_ns: int, position, velocity, agents: int, layout: StateLayout):
     index = agent_index(frame, agents)
     if index is None:
         raise InputError(f"state: frame_id {frame!r} is not an agent of a team of {agents}")
+    if stamp_ns < 0:
+        raise InputError(f"state from {frame}: negative stamp")
     try:
-        values = layout.decode(msg.position, msg.velocity)
+        values = layout.decode(position, velocity)
     except InputError as error:
         raise InputError(f"state from {frame}: {error}") from None
-    stamp_ns = msg.header.stamp.sec * NANOSECONDS_PER_SECOND + msg.header.stamp.nanosec
     return index, stamp_ns, values
 
 

@@ -74,6 +74,8 @@ class SupervisorNode(Node):
         n, d, steps = self.config.agents, self.config.dimensions, self.config.steps
         self.state = np.full((steps + 1, n, d, self.layout.states), np.nan)
         self.active = np.ones(n, dtype=bool)
+        self._team_size = n                  # agents in the team
+        self._stored = 0                     # states of sample k stored so far
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
         self.completed = 0
@@ -98,7 +100,7 @@ class SupervisorNode(Node):
         self.topology_publisher = self.create_publisher(Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS)
         self.run_publisher = self.create_publisher(DiagnosticStatus, protocol.RUN_STATUS_TOPIC, protocol.LATCHED_QOS)
         self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS)
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True)
         self.agent_status_subscription = self.create_subscription(
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, self._on_agent_status, protocol.LATCHED_READER_QOS)
         self._publish_run_status("waiting")
@@ -230,15 +232,15 @@ class SupervisorNode(Node):
             if weights is None:
                 return
             self._publish_topology(weights, stamp_ns)
-        self.k = k
+        self.k, self._stored = k, 0
         self._published_wall = time.monotonic()
         self.sample_publisher.publish(protocol.sample_message(k, stamp_ns, self.topology_id))
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         if self.phase != "running":
             return
         try:
-            index, stamp_ns, values = protocol.decode_state(msg, self.config.agents, self.layout)
+            index, stamp_ns, values = protocol.decode_serialized_state(data, self.config.agents, self.layout)
         except InputError as error:
             self._count_drop("malformed state", str(error))
             return
@@ -255,7 +257,8 @@ class SupervisorNode(Node):
             self._count_drop("duplicate state" if same else "conflicting duplicate", f"{protocol.agent_name(index)} at t={stamp_ns} ns")
             return
         self.state[k, index] = self.layout.array(values)
-        if self._complete(k):
+        self._stored += 1
+        if self._stored >= self._team_size and self._complete(k):
             self._sample_complete(k)
 
     def _complete(self, k: int) -> bool:
@@ -315,6 +318,7 @@ class SupervisorNode(Node):
             return
         self.get_logger().warning(f"lost {names} at sample {k}; dropping from the team")
         self.active[lost] = False
+        self._team_size = int(self.active.sum())
         if self.active.sum() < 2:
             self._abort(f"lost {names} at sample {k}: fewer than two agents left")
             return

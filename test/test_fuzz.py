@@ -5,10 +5,12 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
+from sample_consensus.cdr import decode_joint_state
 from sample_consensus.state_layout import StateLayout
 from sample_consensus.config import load_config
 from sample_consensus.design import Region
@@ -115,3 +117,40 @@ def test_a_fuzzed_agent_state_example_is_refused_clearly():
         assert "must be finite" in str(error)
     else:
         raise AssertionError("a NaN state was accepted")
+
+
+names = st.lists(st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=6),
+                 max_size=4)
+any_floats = st.lists(st.floats(allow_nan=False), max_size=5)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12), names,
+       any_floats, any_floats, any_floats, st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
+def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(frame, name, position, velocity, effort, sec, nanosec):
+    """The hand reader against rclpy's own deserialisation, on rclpy's own serialisation."""
+    msg = JointState(name=name, position=position, velocity=velocity, effort=effort)
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    data = serialize_message(msg)
+    expected = deserialize_message(data, JointState)
+    fields = decode_joint_state(data)
+    assert (fields.sec, fields.nanosec, fields.frame_id) == (expected.header.stamp.sec, expected.header.stamp.nanosec,
+                                                             expected.header.frame_id)
+    assert fields.name == list(expected.name) and fields.position == list(expected.position)
+    assert fields.velocity == list(expected.velocity) and fields.effort == list(expected.effort)
+    for cut in range(len(data)):  # a truncated message is refused or, cut in the padding, read the same
+        try:
+            assert decode_joint_state(data[:cut]) == fields
+        except InputError:
+            pass
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.binary(max_size=120))
+def test_cdr_reader_refuses_garbage_with_an_input_error(data):
+    try:
+        decode_joint_state(b"\x00\x01\x00\x00" + data)
+        decode_joint_state(data)
+    except InputError:
+        pass

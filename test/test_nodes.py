@@ -5,6 +5,7 @@ import random
 import numpy as np
 import pytest
 import rclpy
+from rclpy.serialization import serialize_message
 
 from sample_consensus import protocol
 from sample_consensus.agent import host_agents
@@ -116,7 +117,8 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     host, (agent,) = host_agents([0], context, protocol.experiment_overrides(config))
     published = []
     agent.state_publisher.publish = published.append
-    handlers = {"UInt64MultiArray": host._on_sample, "Image": host._on_topology, "JointState": host._on_state}
+    handlers = {"UInt64MultiArray": host._on_sample, "Image": host._on_topology,
+                "JointState": lambda msg: host._on_state(serialize_message(msg))}  # states are taken raw
     try:
         for msg in order:
             handlers[type(msg).__name__](msg)
