@@ -6,6 +6,9 @@ Each row is one launcher run (supervisor + agent processes, lockstep, on this ho
 its own): N = 5, 10, 20 agents with one process each, and Example 2 (N = 100, ten agents per
 process). "rate" counts samples from sample 0 to the last; "total" adds process start-up and
 discovery. The simulator row is one run of the same config and seed, timed in this process.
+"ceiling" is the bare message pattern of the same N, measured in the same run
+(message_ceiling.py: the same processes, topics and deliveries with nothing computed), and
+"of ceiling" the system's share of it: what is left to gain without changing the protocol.
 """
 
 import argparse
@@ -18,6 +21,8 @@ from sample_consensus.config import load_config
 from sample_consensus.design import controller
 from sample_consensus.launch import RunOptions, run
 from sample_consensus.simulate import simulate
+
+from message_ceiling import ceiling
 
 EXAMPLE_2 = Path(__file__).resolve().parents[1] / "config" / "example2.yaml"
 
@@ -75,15 +80,19 @@ def main():
     if args.only:
         keep = {int(v) for v in args.only.split(",")}
         cases = [case for case in cases if case[0] in keep]
-    print(f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'total s':>8} {'simulator /s':>12} {'ratio':>6}")
+    print(f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'total s':>8} {'simulator /s':>12} {'ratio':>6} "
+          f"{'ceiling /s':>10} {'of ceiling':>10}")
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
         with tempfile.TemporaryDirectory() as out:
             summary = run(config, RunOptions(out=Path(out), agents_per_process=per_process))
         reference = simulator_rate(config)
         rate = summary["samples_per_second"]
+        bare = ceiling(agents) if per_process == 1 else None
+        share = f"{bare:>10.1f} {100 * rate / bare:>9.0f}%" if bare else f"{'-':>10} {'-':>10}"
         print(f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} {rate:>9.1f} "
-              f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} {reference / rate:>6.0f}x", flush=True)
+              f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} {reference / rate:>6.0f}x {share}",
+              flush=True)
     print("targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 samples) < 120 s total")
     if args.namespaces:
         across_namespaces(args.steps)

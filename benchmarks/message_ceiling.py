@@ -1,0 +1,150 @@
+"""The middleware's ceiling for the distributed system's message pattern, with no consensus in it.
+
+    python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted]
+
+One coordinator process and N worker processes, on the system's own topics, types, QoS, executor
+and Fast DDS profile: each round the coordinator publishes a sample (UInt64MultiArray) to all
+workers, every worker answers with one JointState on the shared states topic, which every worker
+and the coordinator read (N (N + 1) deliveries), and the coordinator starts the next round once
+it has all N. This is what a lockstep sample of `sample-consensus run` costs in messages, without
+stepping, checking or computing anything: the rate no implementation of this protocol on rclpy
+can beat on the machine. States are taken as bytes, as the system takes them; ``--converted``
+takes them as message objects instead, to show what that conversion costs. The clock starts
+after WARM_UP rounds. `distributed_speed.py` prints the ceiling next to the system's rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+READY_TIMEOUT = 60.0
+#: Rounds before the clock starts: every worker's writer has matched every reader by then.
+WARM_UP = 200
+
+
+def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool) -> int:
+    import numpy as np
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import UInt64MultiArray
+
+    from sample_consensus import protocol
+    from sample_consensus.state_layout import StateLayout
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(f"{role}_{index}", context=context)
+    layout = StateLayout(1, 2, 1)
+    received = {"states": 0, "round": -1}
+    sample_pub = state_pub = None
+    done = []
+
+    def on_sample(msg):
+        k = int(msg.data[0])
+        if k >= rounds:
+            done.append(True)
+            return
+        state_pub.publish(protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout))
+
+    def on_state(msg):
+        if role != "coordinator":
+            return
+        received["states"] += 1
+        if received["states"] == agents:
+            received["states"] = 0
+            received["round"] += 1
+            sample_pub.publish(protocol.sample_message(received["round"] + 1, 0, 0))
+            if received["round"] + 1 == rounds:
+                done.append(time.perf_counter())
+
+    node.create_subscription(JointState, protocol.STATES_TOPIC, on_state, protocol.STREAM_READER_QOS, raw=raw)
+    if role == "coordinator":
+        sample_pub = node.create_publisher(UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS)
+    else:
+        state_pub = node.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        node.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    never = Future()
+    try:
+        deadline = time.monotonic() + READY_TIMEOUT
+        if role == "coordinator":  # every match on both sides, as the supervisor waits for
+            while not (sample_pub.get_subscription_count() >= agents
+                       and node.count_publishers("/" + protocol.STATES_TOPIC) >= agents
+                       and node.count_subscribers("/" + protocol.STATES_TOPIC) >= agents + 1):
+                if time.monotonic() > deadline:
+                    print("coordinator: workers not matched in time", file=sys.stderr)
+                    return 1
+                executor.spin_until_future_complete(never, timeout_sec=0.05)
+            sample_pub.publish(protocol.sample_message(0, 0, 0))
+            while received["round"] < WARM_UP and time.monotonic() < deadline + 600:
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            start, first = time.perf_counter(), received["round"]  # the workers' matches have settled
+            while not done and time.monotonic() < deadline + 600:
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            sample_pub.publish(protocol.sample_message(rounds, 0, 0))
+            sample_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
+            print(f"{(rounds - 1 - first) / (done[0] - start):.1f}" if done else "nan", flush=True)
+        else:
+            while not done and time.monotonic() < deadline + 600:
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+        return 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def ceiling(agents: int, rounds: int = 1500, raw: bool = True) -> float:
+    """Rounds per second of the bare message pattern with ``agents`` worker processes."""
+    from sample_consensus.launch import RunOptions, child_environment, choose_domain_id
+
+    env = child_environment(RunOptions(out=None), choose_domain_id())
+    argv = [sys.executable, os.path.abspath(__file__), "--rounds", str(rounds), "--agents", str(agents),
+            *([] if raw else ["--converted"])]
+    workers = [subprocess.Popen([*argv, "--role", "worker", "--index", str(i)], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+               for i in range(agents)]
+    coordinator = subprocess.Popen([*argv, "--role", "coordinator"], env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = coordinator.communicate(timeout=READY_TIMEOUT + 600)
+        if coordinator.returncode != 0:
+            raise RuntimeError(f"message ceiling: coordinator failed: {err.strip()}")
+        return float(out.strip().splitlines()[-1])
+    finally:
+        for process in [coordinator, *workers]:
+            if process.poll() is None:
+                process.terminate()
+        for process in [coordinator, *workers]:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=10)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, default=10)
+    parser.add_argument("--rounds", type=int, default=1500)
+    parser.add_argument("--converted", action="store_true", help="take states as message objects, not bytes")
+    parser.add_argument("--role", choices=("coordinator", "worker"), help=argparse.SUPPRESS)
+    parser.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.role:
+        return _node_loop(args.role, args.index, args.agents, args.rounds, not args.converted)
+    rate = ceiling(args.agents, args.rounds, not args.converted)
+    print(f"{args.agents} workers + 1 coordinator, states taken {'as messages' if args.converted else 'as bytes'}: "
+          f"{rate:.1f} rounds/s ({rate * args.agents * (args.agents + 2):.0f} deliveries/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
