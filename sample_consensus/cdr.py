@@ -30,64 +30,57 @@ class JointStateFields(NamedTuple):
     effort: list[float]
 
 
-class _Reader:
-    __slots__ = ("data", "offset", "order")
-
-    def __init__(self, data: bytes):
-        if len(data) < _HEADER or data[:2] not in (_LITTLE, _BIG):
-            raise InputError("state: not a plain CDR message")
-        self.data = data
-        self.offset = _HEADER
-        self.order = "<" if data[:2] == _LITTLE else ">"
-
-    def _align(self, size: int) -> None:
-        self.offset += -(self.offset - _HEADER) % size
-
-    def _take(self, size: int) -> int:
-        start = self.offset
-        if start + size > len(self.data):
-            raise InputError("state: the message ends inside a field")
-        self.offset = start + size
-        return start
-
-    def uint32(self) -> int:
-        self._align(4)
-        return struct.unpack_from(self.order + "I", self.data, self._take(4))[0]
-
-    def int32(self) -> int:
-        self._align(4)
-        return struct.unpack_from(self.order + "i", self.data, self._take(4))[0]
-
-    def string(self) -> str:
-        length = self.uint32()
-        if length == 0:
-            raise InputError("state: a string without its terminating NUL")
-        start = self._take(length)
-        raw = self.data[start:start + length - 1]
-        try:
-            return raw.decode("utf-8")
-        except UnicodeDecodeError:
-            raise InputError("state: a string that is not UTF-8") from None
-
-    def strings(self) -> list[str]:
-        count = self.uint32()
-        if count > len(self.data):  # every string takes at least 5 bytes: refuse absurd counts early
-            raise InputError("state: a sequence longer than the message")
-        return [self.string() for _ in range(count)]
-
-    def doubles(self) -> list[float]:
-        count = self.uint32()
-        if count == 0:
-            return []
-        self._align(8)
-        start = self._take(8 * count)
-        return list(struct.unpack_from(f"{self.order}{count}d", self.data, start))
+_UINT32 = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}
+_STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
 
 
 def decode_joint_state(data: bytes) -> JointStateFields:
-    """The fields of a serialized JointState, or InputError (truncated, not CDR, bad string)."""
-    reader = _Reader(bytes(data))
-    sec, nanosec = reader.int32(), reader.uint32()
-    frame_id = reader.string()
-    name = reader.strings()
-    return JointStateFields(sec, nanosec, frame_id, name, reader.doubles(), reader.doubles(), reader.doubles())
+    """The fields of a serialized JointState, or InputError (truncated, not CDR, bad string).
+
+    Written out field by field with few calls: it runs for every state every process takes.
+    """
+    data = bytes(data)
+    end = len(data)
+    if end < _HEADER + 12 or data[:2] not in (_LITTLE, _BIG):
+        raise InputError("state: not a plain CDR message, or shorter than a header")
+    order = "<" if data[:2] == _LITTLE else ">"
+    uint32 = _UINT32[order].unpack_from
+    sec, nanosec = _STAMP[order].unpack_from(data, _HEADER)
+    offset = _HEADER + 8
+    def read_string(offset: int) -> tuple[str, int]:
+        offset += -(offset - _HEADER) % 4
+        (length,) = uint32(data, offset)
+        offset += 4
+        if length == 0 or offset + length > end:
+            raise InputError("state: a string without its terminating NUL, or past the end")
+        return data[offset:offset + length - 1].decode("utf-8"), offset + length
+
+    try:
+        frame_id, offset = read_string(offset)
+        offset += -(offset - _HEADER) % 4
+        (count,) = uint32(data, offset)
+        offset += 4
+        if count > end:
+            raise InputError("state: a sequence longer than the message")
+        names = []
+        for _ in range(count):
+            name, offset = read_string(offset)
+            names.append(name)
+        arrays = []
+        for _ in range(3):  # position, velocity, effort
+            offset += -(offset - _HEADER) % 4
+            (count,) = uint32(data, offset)
+            offset += 4
+            if count:
+                offset += -(offset - _HEADER) % 8
+                if offset + 8 * count > end:
+                    raise InputError("state: the message ends inside an array")
+                arrays.append(list(struct.unpack_from(f"{order}{count}d", data, offset)))
+                offset += 8 * count
+            else:
+                arrays.append([])
+    except struct.error:
+        raise InputError("state: the message ends inside a field") from None
+    except UnicodeDecodeError:
+        raise InputError("state: a string that is not UTF-8") from None
+    return JointStateFields(sec, nanosec, frame_id, names, *arrays)
