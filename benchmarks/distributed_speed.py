@@ -34,6 +34,19 @@ def simulator_rate(config) -> float:
     return (config.steps + 1) / (time.perf_counter() - start)
 
 
+def in_process_rate(steps: int) -> float:
+    """The same 10-agent run with every node on one executor in this process: no inter-process
+    deliveries at all (its progress lines are swallowed)."""
+    import contextlib
+    import io
+
+    from sample_consensus.launch import run_in_process
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        supervisor = run_in_process(load_config(EXAMPLE_2, agents=10, steps=steps), timeout=600)
+    return supervisor.report["samples_per_second"]
+
+
 def across_namespaces(steps: int) -> None:
     """Six agents over three routed network namespaces (UDP, static peers) against the same six
     on one host, UDP and then the default transports. Needs root; skipped with the reason if not."""
@@ -93,6 +106,9 @@ def main():
         print(f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} {rate:>9.1f} "
               f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} {reference / rate:>6.0f}x {share}",
               flush=True)
+    if not args.only or "10" in args.only.split(","):
+        print(f"10 agents and the supervisor as nodes of one process (run_in_process): {in_process_rate(args.steps):.0f} "
+              "samples/s")
     print("targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 samples) < 120 s total")
     if args.namespaces:
         across_namespaces(args.steps)
