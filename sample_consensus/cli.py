@@ -122,16 +122,24 @@ def _system(args):
 def cmd_certify(args) -> int:
     from .certificate import certify
 
-    region = _region(args)
-    a, b = _system(args)
-    n, m = b.shape
-    gain = np.array(args.gain, dtype=float)
-    if not np.all(np.isfinite(gain)) or gain.size != m * n:
-        raise InputError(f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})")
-    gain = gain.reshape(m, n)
-    if args.transform is None and n != 2:
-        raise InputError(f"--transform: needed for this model (n x n = {n * n} values)")
-    transform = _transform(args, n)
+    if args.config:
+        region, a, b, gain, transform = _controller_of_config(args)
+    else:
+        missing = [flag for flag, value in (("--gain", args.gain), ("--hmax", args.hmax),
+                                            ("--lambda-min", args.lambda_min), ("--lambda-max", args.lambda_max))
+                   if value is None]
+        if missing:
+            raise InputError(f"{', '.join(missing)}: needed (or --config FILE)")
+        region = _region(args)
+        a, b = _system(args)
+        n, m = b.shape
+        gain = np.array(args.gain, dtype=float)
+        if not np.all(np.isfinite(gain)) or gain.size != m * n:
+            raise InputError(f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})")
+        gain = gain.reshape(m, n)
+        if args.transform is None and n != 2:
+            raise InputError(f"--transform: needed for this model (n x n = {n * n} values)")
+        transform = _transform(args, n)
     certificate = certify(gain, transform, region, a, b)
     payload = {"K": gain, "T": transform, "A": a, "B": b, **certificate.as_dict()}
     if is_double_integrator(a, b):
@@ -139,6 +147,21 @@ def cmd_certify(args) -> int:
     _heatmap(args, gain, transform, payload, a, b)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
+
+
+def _controller_of_config(args):
+    """(region, A, B, K, T) of --config, which stands alone: no region, model or gain flags."""
+    from .config import load_config
+    from .controller import resolve_controller
+
+    given = [flag for flag, value in (("--gain", args.gain), ("--transform", args.transform), ("--hmax", args.hmax),
+                                      ("--lambda-min", args.lambda_min), ("--lambda-max", args.lambda_max),
+                                      ("--A", args.A), ("--B", args.B)) if value is not None]
+    if given or args.model != "double_integrator":
+        raise InputError(f"--config: the file gives the model, region, K and T; drop {', '.join(given) or '--model'}")
+    config = load_config(args.config)
+    a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
+    return config.region, a, b, gain, transform
 
 
 def _proof(gain, transform, region) -> dict:
@@ -369,10 +392,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=__version__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def region_flags(p):
-        p.add_argument("--hmax", type=float, required=True, help="longest sampling interval, s")
-        p.add_argument("--lambda-min", type=float, required=True, help="smallest nonzero Laplacian eigenvalue")
-        p.add_argument("--lambda-max", type=float, required=True, help="largest Laplacian eigenvalue")
+    def region_flags(p, required=True):
+        p.add_argument("--hmax", type=float, required=required, help="longest sampling interval, s")
+        p.add_argument("--lambda-min", type=float, required=required, help="smallest nonzero Laplacian eigenvalue")
+        p.add_argument("--lambda-max", type=float, required=required, help="largest Laplacian eigenvalue")
         p.add_argument("--json", action="store_true", help="print JSON")
         p.add_argument("--plot", help="write the sigma_max heatmap over the region to this PNG file")
 
@@ -390,11 +413,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--B", type=float, nargs="+", help="a custom model's B, row by row (n x m)")
 
     p = sub.add_parser("certify", help="check a gain over a region (exit 0 certified, 1 not)")
-    p.add_argument("--gain", type=float, nargs="+", metavar="K", required=True,
-                   help="K row by row (the double integrator: KP KV)")
+    p.add_argument("--gain", type=float, nargs="+", metavar="K", help="K row by row (the double integrator: KP KV)")
     p.add_argument("--transform", type=float, nargs="+", metavar="T",
                    help="T row by row (default for the double integrator: Algorithm 1's T for the region)")
-    region_flags(p)
+    p.add_argument("--config", help="a run's parameter file instead of the flags: its model, region, K and T "
+                                    "(Algorithm 1's for a double integrator without a gain), as `run` would use them")
+    region_flags(p, required=False)
     model_flags(p)
     p.set_defaults(func=cmd_certify)
 

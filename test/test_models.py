@@ -112,3 +112,17 @@ def test_nodes_ask_for_k_and_t_of_other_models(tmp_path):
     config.write_text(not_certified)
     out = cli("run", config, "--out", tmp_path / "out")
     assert out.returncode == 2 and "not certified" in out.stderr
+
+
+def test_certify_reads_model_region_k_and_t_from_a_run_config(tmp_path):
+    ok = cli("certify", "--config", CONFIG_DIR / "vehicle.yaml", "--json")
+    assert ok.returncode == 0, ok.stderr
+    config = load_config(CONFIG_DIR / "vehicle.yaml")
+    report = json.loads(ok.stdout)
+    assert np.ravel(report["K"]).tolist() == list(config.gain) and np.ravel(report["T"]).tolist() == list(config.transform)
+    assert report["certified"] and report["certified_rate"] > 0
+    too_strong = tmp_path / "too_strong.yaml"
+    too_strong.write_text((CONFIG_DIR / "vehicle.yaml").read_text().replace("gain: [0.2", "gain: [5.2"))
+    assert cli("certify", "--config", too_strong).returncode == 1
+    mixed = cli("certify", "--config", CONFIG_DIR / "vehicle.yaml", "--hmax", 1)
+    assert mixed.returncode == 2 and "--config" in mixed.stderr
