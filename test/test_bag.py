@@ -156,7 +156,8 @@ def test_sigint_midway_leaves_a_valid_bag(tmp_path):
     out, bag = tmp_path / "out", tmp_path / "bag"
     launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag)
     try:
-        _wait_for_messages(bag, 200)
+        # about 7 messages a sample and 32 heartbeats a second: 500 messages hold some 50 samples
+        _wait_for_messages(bag, 500)
         launcher.send_signal(signal.SIGINT)
         launcher.communicate(timeout=60)
         assert launcher.returncode == 130
