@@ -1,6 +1,6 @@
 """The middleware's ceiling for the distributed system's message pattern, with no consensus in it.
 
-    python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted]
+    python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted] [--neighbours P]
 
 One coordinator process and N worker processes, on the system's own topics, types, QoS, executor
 and Fast DDS profile: each round the coordinator publishes a sample (UInt64MultiArray) to all
@@ -9,8 +9,10 @@ and the coordinator read (N (N + 1) deliveries), and the coordinator starts the 
 it has all N. This is what a lockstep sample of `sample-consensus run` costs in messages, without
 stepping, checking or computing anything: the rate no implementation of this protocol on rclpy
 can beat on the machine. States are taken as bytes, as the system takes them; ``--converted``
-takes them as message objects instead, to show what that conversion costs. The clock starts
-after WARM_UP rounds. `distributed_speed.py` prints the ceiling next to the system's rate.
+takes them as message objects instead, to show what that conversion costs. ``--neighbours P``
+measures the pattern the system does not use, for comparison: a topic per worker, each worker
+reading only its neighbours in a fixed random graph with edge probability P (the coordinator
+reads all), N + 2|E| + N deliveries a round. The clock starts after WARM_UP rounds. `distributed_speed.py` prints the ceiling next to the system's rate.
 """
 
 from __future__ import annotations
@@ -26,7 +28,15 @@ READY_TIMEOUT = 60.0
 WARM_UP = 200
 
 
-def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool) -> int:
+def _neighbours(agents: int, density: float) -> list[list[int]]:
+    import numpy as np
+
+    upper = np.triu(np.random.default_rng(0).random((agents, agents)) < density, 1)
+    adjacency = upper | upper.T
+    return [np.flatnonzero(row).tolist() for row in adjacency]
+
+
+def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, density: float | None) -> int:
     import numpy as np
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -63,11 +73,19 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool) -> in
             if received["round"] + 1 == rounds:
                 done.append(time.perf_counter())
 
-    node.create_subscription(JointState, protocol.STATES_TOPIC, on_state, protocol.STREAM_READER_QOS, raw=raw)
+    def state_topic(i):
+        return protocol.STATES_TOPIC if density is None else f"{protocol.STATES_TOPIC}/agent_{i}"
+
+    if density is None or role == "coordinator":
+        read = [None] if density is None else list(range(agents))
+    else:
+        read = _neighbours(agents, density)[index]
+    for i in read:
+        node.create_subscription(JointState, state_topic(i), on_state, protocol.STREAM_READER_QOS, raw=raw)
     if role == "coordinator":
         sample_pub = node.create_publisher(UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS)
     else:
-        state_pub = node.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        state_pub = node.create_publisher(JointState, state_topic(index), protocol.STREAM_QOS)
         node.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
@@ -75,9 +93,9 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool) -> in
     try:
         deadline = time.monotonic() + READY_TIMEOUT
         if role == "coordinator":  # every match on both sides, as the supervisor waits for
-            while not (sample_pub.get_subscription_count() >= agents
-                       and node.count_publishers("/" + protocol.STATES_TOPIC) >= agents
-                       and node.count_subscribers("/" + protocol.STATES_TOPIC) >= agents + 1):
+            writers = [node.count_publishers("/" + state_topic(i)) for i in read]
+            while not (sample_pub.get_subscription_count() >= agents and sum(writers) >= agents):
+                writers = [node.count_publishers("/" + state_topic(i)) for i in read]
                 if time.monotonic() > deadline:
                     print("coordinator: workers not matched in time", file=sys.stderr)
                     return 1
@@ -101,13 +119,13 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool) -> in
         rclpy.try_shutdown(context=context)
 
 
-def ceiling(agents: int, rounds: int = 1500, raw: bool = True) -> float:
+def ceiling(agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None) -> float:
     """Rounds per second of the bare message pattern with ``agents`` worker processes."""
     from sample_consensus.launch import RunOptions, child_environment, choose_domain_id
 
     env = child_environment(RunOptions(out=None), choose_domain_id())
     argv = [sys.executable, os.path.abspath(__file__), "--rounds", str(rounds), "--agents", str(agents),
-            *([] if raw else ["--converted"])]
+            *([] if raw else ["--converted"]), *([] if density is None else ["--neighbours", str(density)])]
     workers = [subprocess.Popen([*argv, "--role", "worker", "--index", str(i)], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
                for i in range(agents)]
@@ -135,14 +153,19 @@ def main() -> int:
     parser.add_argument("--agents", type=int, default=10)
     parser.add_argument("--rounds", type=int, default=1500)
     parser.add_argument("--converted", action="store_true", help="take states as message objects, not bytes")
+    parser.add_argument("--neighbours", type=float, metavar="P", help="each worker reads only its neighbours")
     parser.add_argument("--role", choices=("coordinator", "worker"), help=argparse.SUPPRESS)
     parser.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
-        return _node_loop(args.role, args.index, args.agents, args.rounds, not args.converted)
-    rate = ceiling(args.agents, args.rounds, not args.converted)
-    print(f"{args.agents} workers + 1 coordinator, states taken {'as messages' if args.converted else 'as bytes'}: "
-          f"{rate:.1f} rounds/s ({rate * args.agents * (args.agents + 2):.0f} deliveries/s)")
+        return _node_loop(args.role, args.index, args.agents, args.rounds, not args.converted, args.neighbours)
+    rate = ceiling(args.agents, args.rounds, not args.converted, args.neighbours)
+    per_round = args.agents * (args.agents + 2)
+    if args.neighbours is not None:
+        per_round = 2 * args.agents + sum(map(len, _neighbours(args.agents, args.neighbours)))
+    print(f"{args.agents} workers + 1 coordinator, states taken {'as messages' if args.converted else 'as bytes'}"
+          f"{'' if args.neighbours is None else f', neighbours only (P = {args.neighbours})'}: "
+          f"{rate:.1f} rounds/s ({per_round} deliveries a round, {rate * per_round:.0f}/s)")
     return 0
 
 
