@@ -54,7 +54,12 @@ def _print(payload: dict, as_json: bool) -> None:
         print(f"{key:>20}: {value}")
 
 
-def _heatmap(args, gain, transform, payload: dict, a=None, b=None) -> None:
+def _gain_label(gain) -> str:
+    """'K = [k_1, ..., k_n]' for a figure's title, whatever the model's K."""
+    return "K = [" + ", ".join(f"{value:.4g}" for value in np.ravel(gain)) + "]"
+
+
+def _heatmap(args, region, gain, transform, payload: dict, a=None, b=None) -> None:
     """Write the sigma_max heatmap when --plot is given."""
     from .certificate import heatmap
     from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
@@ -63,10 +68,8 @@ def _heatmap(args, gain, transform, payload: dict, a=None, b=None) -> None:
     if args.plot:
         a = DOUBLE_INTEGRATOR_A if a is None else a
         b = DOUBLE_INTEGRATOR_B if b is None else b
-        gain = np.ravel(gain)
-        hs, lams, values = heatmap(gain, transform, _region(args), a=a, b=b)
-        heatmap_figure(hs, lams, values, args.plot,
-                       f"K = [{gain[0]:.4g}, {gain[1]:.4g}], max on grid {values.max():.6f}")
+        hs, lams, values = heatmap(gain, transform, region, a=a, b=b)
+        heatmap_figure(hs, lams, values, args.plot, f"{_gain_label(gain)}, max on grid {values.max():.6f}")
         payload["plot"] = args.plot
 
 
@@ -87,7 +90,7 @@ def cmd_design(args) -> int:
         "rigorous": prove_contraction(design.gain, design.transform, region).certified,
         "region": {"hmax": region.hmax, "lambda_min": region.lambda_min, "lambda_max": region.lambda_max},
     }
-    _heatmap(args, design.gain, design.transform, payload)
+    _heatmap(args, region, design.gain, design.transform, payload)
     _print(payload, args.json)
     return 0
 
@@ -144,7 +147,7 @@ def cmd_certify(args) -> int:
     payload = {"K": gain, "T": transform, "A": a, "B": b, **certificate.as_dict()}
     if is_double_integrator(a, b):
         payload["rigorous"] = _proof(gain, transform, region)
-    _heatmap(args, gain, transform, payload, a, b)
+    _heatmap(args, region, gain, transform, payload, a, b)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
 
@@ -364,7 +367,7 @@ def cmd_plot(args) -> int:
     stamps, state, complete, d, v = run.per_sample()
     recorded_run_figure(stamps[complete], state[complete][..., 0], d[complete], v[complete], args.out,
                         f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
-                        f"K = [{run.gain[0]:.4g}, {run.gain[1]:.4g}]")
+                        + _gain_label(run.gain))
     print(f"wrote {args.out}")
     return 0
 

@@ -100,6 +100,8 @@ def test_vehicle_team_in_processes_is_recorded_and_reproduced_from_its_bag(tmp_p
     assert analysis.returncode == 0, analysis.stderr
     report = json.loads(analysis.stdout)
     assert report["simulator_agrees"] is True and report["samples"] == 81
+    figure = cli("plot", tmp_path / "bag", "--out", tmp_path / "run.png")
+    assert figure.returncode == 0 and (tmp_path / "run.png").stat().st_size > 0, figure.stderr
 
 
 def test_nodes_ask_for_k_and_t_of_other_models(tmp_path):
@@ -126,3 +128,9 @@ def test_certify_reads_model_region_k_and_t_from_a_run_config(tmp_path):
     assert cli("certify", "--config", too_strong).returncode == 1
     mixed = cli("certify", "--config", CONFIG_DIR / "vehicle.yaml", "--hmax", 1)
     assert mixed.returncode == 2 and "--config" in mixed.stderr
+    for args in (("--config", CONFIG_DIR / "vehicle.yaml"),     # the heatmap of any model, from any source
+                 ("--model", "single_integrator", "--gain", 0.9, "--transform", 1, "--hmax", 0.5,
+                  "--lambda-min", 1, "--lambda-max", 4)):
+        plotted = cli("certify", *args, "--plot", tmp_path / "heatmap.png")
+        assert plotted.returncode == 0 and (tmp_path / "heatmap.png").stat().st_size > 0, plotted.stderr
+        (tmp_path / "heatmap.png").unlink()
