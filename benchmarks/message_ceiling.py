@@ -93,9 +93,8 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
     try:
         deadline = time.monotonic() + READY_TIMEOUT
         if role == "coordinator":  # every match on both sides, as the supervisor waits for
-            writers = [node.count_publishers("/" + state_topic(i)) for i in read]
-            while not (sample_pub.get_subscription_count() >= agents and sum(writers) >= agents):
-                writers = [node.count_publishers("/" + state_topic(i)) for i in read]
+            while not (sample_pub.get_subscription_count() >= agents
+                       and sum(node.count_publishers("/" + state_topic(i)) for i in read) >= agents):
                 if time.monotonic() > deadline:
                     print("coordinator: workers not matched in time", file=sys.stderr)
                     return 1

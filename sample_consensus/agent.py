@@ -64,7 +64,7 @@ class AgentNode(Node):
         self.taken: tuple[int, int, int] | None = None       # the last sample whose input was computed
         self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
         self.refused_topologies: set[int] = set()
-        self.neighbour_states: dict[int, dict[int, tuple]] = {}
+        self.neighbour_states: dict[int, dict[int, list]] = {}   # t ns -> agent -> flat state
         self.recent_stamps: deque[int] = deque(maxlen=4)     # instants of the latest samples
         self.dropped = protocol.DropCounter()
         self.finished = False
@@ -167,6 +167,7 @@ class AgentNode(Node):
             del self.neighbour_states[old]
         self.state_publisher.publish(protocol.state_message(
             self.agent_id, stamp_ns, self.state, self.held_input, self.layout))
+        self.neighbour_states.setdefault(stamp_ns, {})[self.agent_id] = self.state.ravel().tolist()
         self.current = (k, stamp_ns, topology_id)
 
     def _route_around(self, missing: list[int]) -> bool:
@@ -210,8 +211,7 @@ class AgentNode(Node):
                 self.get_logger().warning(f"dropped from the team at sample {k}; stopping")
                 self.publish_status("dropped from the team", sample=k)
                 return
-            states = self.neighbour_states.setdefault(stamp_ns, {})
-            states[self.agent_id] = self.state.ravel().tolist()
+            states = self.neighbour_states[stamp_ns]   # our own state is in since the sample started
             missing = [j for j in neighbours if j not in states]
             if missing:
                 if not self._route_around(missing):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ExperimentConfig, from_published
+from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
 from .simulate import state_disagreement, state_lyapunov
 from .state_layout import StateLayout
@@ -88,6 +89,11 @@ class RecordedRun:
         return stamps, state, complete, d, v
 
 
+def _nanoseconds(stamp) -> int:
+    """A decoded builtin_interfaces/Time in ns (protocol.nanoseconds, without importing ROS)."""
+    return stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec
+
+
 def read_run(folder: str | Path) -> RecordedRun:
     run = None
     pending = []
@@ -110,12 +116,12 @@ def read_run(folder: str | Path) -> RecordedRun:
             k, t, topology = (int(v) for v in msg.data)
             run.samples.append((k, t, topology))
         elif topic.endswith("/topology"):
-            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            t = _nanoseconds(msg.header.stamp)
             topology_id = int(msg.header.frame_id.rsplit("/", 1)[1])
             weights = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
             run.topologies[topology_id] = (t, weights)
         elif topic.endswith("/states"):
-            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            t = _nanoseconds(msg.header.stamp)
             agent = int(msg.header.frame_id.rsplit("_", 1)[1])
             if (t, agent) in run.states:
                 run.duplicates += 1

@@ -183,8 +183,7 @@ def state_message(index: int, stamp_ns: int, state: np.ndarray, held_input: np.n
 
 def decode_state(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, int, list]:
     """(agent index, stamp ns, flat state values), or InputError saying what is wrong."""
-    stamp_ns = msg.header.stamp.sec * NANOSECONDS_PER_SECOND + msg.header.stamp.nanosec
-    return _checked_state(msg.header.frame_id, stamp_ns, msg.position, msg.velocity, agents, layout)
+    return _checked_state(msg.header.frame_id, nanoseconds(msg.header.stamp), msg.position, msg.velocity, agents, layout)
 
 
 def decode_serialized_state(data: bytes, agents: int, layout: StateLayout) -> tuple[int, int, list]:

@@ -74,8 +74,6 @@ class SupervisorNode(Node):
         n, d, steps = self.config.agents, self.config.dimensions, self.config.steps
         self.state = np.full((steps + 1, n, d, self.layout.states), np.nan)
         self.active = np.ones(n, dtype=bool)
-        self._team_size = n                  # agents in the team
-        self._stored = 0                     # states of sample k stored so far
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
         self.completed = 0
@@ -232,7 +230,7 @@ class SupervisorNode(Node):
             if weights is None:
                 return
             self._publish_topology(weights, stamp_ns)
-        self.k, self._stored = k, 0
+        self.k = k
         self._published_wall = time.monotonic()
         self.sample_publisher.publish(protocol.sample_message(k, stamp_ns, self.topology_id))
 
@@ -257,8 +255,7 @@ class SupervisorNode(Node):
             self._count_drop("duplicate state" if same else "conflicting duplicate", f"{protocol.agent_name(index)} at t={stamp_ns} ns")
             return
         self.state[k, index] = self.layout.array(values)
-        self._stored += 1
-        if self._stored >= self._team_size and self._complete(k):
+        if self._complete(k):
             self._sample_complete(k)
 
     def _complete(self, k: int) -> bool:
@@ -318,7 +315,6 @@ class SupervisorNode(Node):
             return
         self.get_logger().warning(f"lost {names} at sample {k}; dropping from the team")
         self.active[lost] = False
-        self._team_size = int(self.active.sum())
         if self.active.sum() < 2:
             self._abort(f"lost {names} at sample {k}: fewer than two agents left")
             return
@@ -422,13 +418,13 @@ class SupervisorNode(Node):
         """
         completed = self.completed
         intervals = max(completed - 1, 0)
-        state = self.state[None, :completed]
+        velocity = self.velocity
         result = SimulationResult(
             h=seconds(self.schedule.h_ns[:intervals])[None], disagreement=np.array(self.disagreement)[None],
             lyapunov=np.array(self.lyapunov)[None], topology_index=self.schedule.topology_index[None, :intervals],
-            weights=self.schedule.weights[None], position=state[..., 0],
-            velocity=state[..., 1] if self.layout.states > 1 else None,
-            state=None if self.config.double_integrator else state)
+            weights=self.schedule.weights[None], position=self.position[None, :completed],
+            velocity=None if velocity is None else velocity[None, :completed],
+            state=None if self.config.double_integrator else self.state[None, :completed])
         return result.trajectories()
 
     def write_outputs(self, out: Path) -> None:
