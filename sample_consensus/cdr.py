@@ -14,6 +14,7 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
+from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
 
 _HEADER = 4
@@ -28,6 +29,10 @@ class JointStateFields(NamedTuple):
     position: list[float]
     velocity: list[float]
     effort: list[float]
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.sec * NANOSECONDS_PER_SECOND + self.nanosec
 
 
 _UINT32 = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}

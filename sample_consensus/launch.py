@@ -214,7 +214,7 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
             children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
                                           "-p", f"supervisor_timeout:={float(options.supervisor_timeout)}"],
                                    env, logs, agent_ids=ids))
-        failure = _wait_for_the_end(children, supervisor, options)
+        failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:
         killed = stop_children(children)
         if killed or any(c.process.returncode == -signal.SIGKILL for c in children):
@@ -239,7 +239,8 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     return summary
 
 
-def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions) -> str | None:
+def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,
+                      summary_path: Path) -> str | None:
     """The supervisor decides the run (it detects lost agents itself, on any host); then every
     other child (agents in the team, a recorder) must end by itself. Returns the failure, or None.
     Without a supervisor on this host, the agents end on its final status or on its silence."""
@@ -256,8 +257,7 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
     else:
         while any(c.process.poll() is None for c in others):
             time.sleep(0.05)
-    summary_path = others[0].log.parent.parent / "summary.json" if others else None
-    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path and summary_path.exists() else set()
+    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path.exists() else set()
     for child in others:
         code = child.process.poll()
         if code is None:

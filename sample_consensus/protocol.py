@@ -190,8 +190,7 @@ def decode_serialized_state(data: bytes, agents: int, layout: StateLayout) -> tu
     """``decode_state`` of a state taken as bytes (a subscription with raw=True): the agents and
     the supervisor read every state of every sample, and skip building a message object."""
     fields = decode_joint_state(data)
-    stamp_ns = fields.sec * NANOSECONDS_PER_SECOND + fields.nanosec
-    return _checked_state(fields.frame_id, stamp_ns, fields.position, fields.velocity, agents, layout)
+    return _checked_state(fields.frame_id, fields.stamp_ns, fields.position, fields.velocity, agents, layout)
 
 
 def _checked_state(frame: str, stamp_ns: int, position, velocity, agents: int, layout: StateLayout):

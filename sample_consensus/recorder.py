@@ -22,6 +22,7 @@ from rclpy.serialization import deserialize_message
 
 from . import protocol
 from .bag import BagWriter, qos_dict
+from .cdr import decode_joint_state
 from .errors import InputError
 from .spin import node_main
 
@@ -63,13 +64,13 @@ class RecorderNode(Node):
         return write
 
     def _count(self, name: str, data: bytes, msg_type) -> None:
-        """Track the instants seen, to know when the last sample's states are all in."""
-        msg = deserialize_message(data, msg_type)
+        """Track the instants seen, to know when the last sample's states are all in. A state's
+        stamp is read from its bytes, as the agents read theirs: N states a sample come in."""
         if name.endswith(protocol.SAMPLE_TOPIC):
-            k, stamp_ns, _ = protocol.decode_sample(msg)
+            k, stamp_ns, _ = protocol.decode_sample(deserialize_message(data, msg_type))
             self.sample_stamps[k] = stamp_ns
         else:
-            stamp_ns = protocol.nanoseconds(msg.header.stamp)
+            stamp_ns = decode_joint_state(data).stamp_ns
             self.states_at[stamp_ns] = self.states_at.get(stamp_ns, 0) + 1
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
