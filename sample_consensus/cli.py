@@ -182,6 +182,7 @@ def cmd_synthesize(args) -> int:
 
     region = _region(args)
     a, b = _system(args)
+    compare = _comparison_config(args.compare, region) if args.compare else None  # refused before solving
     result = synthesize(region, a, b)
     payload = {"K": result.gain, "T": result.transform, "certified_rate": result.verification.certified_rate,
                "sdp_rate": result.design_rate, "margin": result.margin, "certified": result.verification.certified,
@@ -193,23 +194,29 @@ def cmd_synthesize(args) -> int:
         paper_rate = certify(paper.gain, paper.transform, region).certified_rate
         payload["paper_design"] = {"K": paper.gain, "certified_rate": paper_rate,
                                    "ratio": result.verification.certified_rate / paper_rate}
-    if args.compare:
-        payload["comparison"] = _compare_on_schedules(args, region, result)
+    if compare is not None:
+        payload["comparison"] = _compare_on_schedules(args, compare, result)
     _print(payload, args.json)
     return 0 if result.verification.certified else EXIT_NOT_CERTIFIED
 
 
-def _compare_on_schedules(args, region, result) -> dict:
-    """Simulate the paper's design and the synthesised gain on the same schedules; draw both."""
+def _comparison_config(path: str, region):
+    """The config of --compare, which must be for the region synthesised."""
     from .config import load_config
+
+    config = load_config(path)
+    if config.region != region:
+        raise InputError(f"--compare: {path} is for another region than the flags")
+    return config
+
+
+def _compare_on_schedules(args, config, result) -> dict:
+    """Simulate the paper's design and the synthesised gain on the same schedules; draw both."""
     from .design import design_gain
     from .plots import comparison_figure
     from .simulate import simulate
 
-    config = load_config(args.compare)
-    if (config.hmax, config.lambda_min, config.lambda_max) != (region.hmax, region.lambda_min, region.lambda_max):
-        raise InputError(f"--compare: {args.compare} is for another region than the flags")
-    paper = design_gain(region)
+    paper = design_gain(config.region)
     runs = {}
     for name, gain, transform in (("paper", paper.gain, paper.transform),
                                   ("synthesised", result.gain[0], result.transform)):

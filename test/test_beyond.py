@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,3 +120,9 @@ def test_simulate_command_synthesises_the_gain_of_other_models(tmp_path):
     assert simulated.returncode == 0, simulated.stderr
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
     assert summary["rate_bound_held"] is True and summary["lyapunov_decreased_every_sample"] is True
+
+
+def test_synthesize_compare_refuses_a_config_of_another_region_before_solving(tmp_path):
+    out = cli("synthesize", "--hmax", 2, "--lambda-min", 0.3, "--lambda-max", 6, "--compare",
+              Path(__file__).resolve().parents[1] / "config" / "example1.yaml")
+    assert out.returncode == 2 and "another region" in out.stderr
