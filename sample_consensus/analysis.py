@@ -7,7 +7,6 @@ was killed is read up to its last complete record. No ROS import.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import numpy as np
 from .config import ExperimentConfig, from_published
 from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
+from .lockstep import Phase, RunStatus
 from .simulate import state_disagreement, state_lyapunov
 from .state_layout import StateLayout
 from .yamlfile import read_yaml
@@ -99,14 +99,16 @@ def read_run(folder: str | Path) -> RecordedRun:
     pending = []
     for topic, _, msg in iter_messages(folder):
         if topic.endswith("run_status"):
-            values = {kv.key: kv.value for kv in msg.values}
-            if run is None and "config" in values:
-                config = from_published(json.loads(values["config"]))
-                topologies = np.array(json.loads(values["topologies"])) if "topologies" in values else None
-                run = RecordedRun(config, np.array(json.loads(values["gain"])), np.array(json.loads(values["transform"])),
-                                  values.get("version", ""), topologies)
-            if run is not None and msg.message in ("finished", "aborted"):
-                run.outcome = msg.message
+            try:
+                status = RunStatus.decode(msg.message, {kv.key: kv.value for kv in msg.values})
+            except InputError:
+                continue   # not the supervisor's payload
+            if run is None:
+                topologies = None if status.topologies is None else np.array(status.topologies)
+                run = RecordedRun(from_published(status.config), np.array(status.gain), np.array(status.transform),
+                                  status.version, topologies)
+            if status.phase in (Phase.FINISHED, Phase.ABORTED):
+                run.outcome = status.phase.value
         else:
             pending.append((topic, msg))
     if run is None:

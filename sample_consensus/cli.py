@@ -15,6 +15,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
+from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES
 from .models import is_double_integrator
 
 EXIT_NOT_CERTIFIED = 1
@@ -461,9 +462,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes")
     p.add_argument("--record", metavar="BAG", help="also record every topic into this rosbag2 (MCAP) folder")
-    p.add_argument("--on-agent-loss", choices=["abort", "drop"], default="abort",
+    p.add_argument("--on-agent-loss", choices=LOSS_POLICIES, default=LOSS_POLICIES[0],
                    help="a lost agent aborts the run (default), or leaves the team and the rest go on")
-    p.add_argument("--agent-timeout", type=float, default=2.0, help="s without an agent's state before it is lost")
+    p.add_argument("--agent-timeout", type=float, default=AGENT_TIMEOUT,
+                   help=f"s without an agent's state before it is lost (default {AGENT_TIMEOUT})")
     p.add_argument("--only-agents", metavar="IDS", help="this host runs only these agents (another runs the supervisor)")
     p.add_argument("--skip-agents", metavar="IDS", help="this host runs the supervisor and all agents but these")
     p.add_argument("--static-peers", metavar="ADDRESSES", help="ROS_STATIC_PEERS, ';'-separated: the other hosts")

@@ -7,7 +7,6 @@ another terminal with the same domain (and `ROS_AUTOMATIC_DISCOVERY_RANGE`).
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import sys
 import time
@@ -173,12 +172,15 @@ class _TeamView:
             queue.popleft()
 
     def on_run_status(self, msg) -> None:
-        values = protocol.status_values(msg)
-        self.phase = msg.message
-        if "config" in values and self.config is None:
-            self.config = from_published(json.loads(values["config"]))
+        try:
+            status = protocol.decode_run_status(msg)
+        except InputError:
+            return
+        self.phase = status.phase.value
+        if self.config is None:
+            self.config = from_published(status.config)
             self.layout = StateLayout.of(self.config)
-            self.transform = np.array(json.loads(values["transform"]))
+            self.transform = np.array(status.transform)
 
     def on_sample(self, msg) -> None:
         self.arrived("sample")

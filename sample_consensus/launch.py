@@ -22,6 +22,7 @@ import yaml
 
 from .config import ExperimentConfig
 from .errors import InputError
+from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, SUPERVISOR_START_TIMEOUT, SUPERVISOR_TIMEOUT
 
 
 @dataclass
@@ -46,12 +47,12 @@ class RunOptions:
     time_scale: float = 1.0
     domain_id: int | None = None         # None: a random domain of the run's own
     discovery_range: str = "LOCALHOST"
-    start_timeout: float = 60.0
+    start_timeout: float = SUPERVISOR_START_TIMEOUT
     progress: object = None              # callable(dict) for each progress line
     record: Path | None = None           # bag folder: also run a recorder, which sample 0 waits for
-    on_agent_loss: str = "abort"         # or "drop"
-    agent_timeout: float = 2.0           # s without an agent's state before it is lost
-    supervisor_timeout: float = 3.0      # s of silence before agents give up on the supervisor
+    on_agent_loss: str = LOSS_POLICIES[0]
+    agent_timeout: float = AGENT_TIMEOUT
+    supervisor_timeout: float = SUPERVISOR_TIMEOUT
     agent_ids: list | None = None        # the agents this host runs (None: all)
     supervisor: bool = True              # whether this host runs the supervisor
     static_peers: str | None = None      # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
@@ -308,7 +309,7 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path
 
         run_nodes(nodes, context, finished)
         if not supervisor.done:
-            raise TimeoutError(f"in-process run did not finish within {timeout} s (at sample {supervisor.k})")
+            raise TimeoutError(f"in-process run did not finish within {timeout} s (at sample {supervisor.machine.k})")
         return supervisor
     finally:
         for node in nodes:

@@ -45,16 +45,10 @@ from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
 from .cdr import decode_joint_state
 from .errors import InputError
+from .lockstep import (AGENT_STATUS_TOPIC, RUN_STATUS_TOPIC, SAMPLE_TOPIC, STATES_TOPIC,  # noqa: F401
+                       TOPOLOGY_TOPIC, Level, Report, RunStatus, agent_index, agent_name)
 from .state_layout import StateLayout
 
-SAMPLE_TOPIC = "consensus/sample"
-TOPOLOGY_TOPIC = "consensus/topology"
-STATES_TOPIC = "consensus/states"
-AGENT_STATUS_TOPIC = "consensus/agent_status"
-RUN_STATUS_TOPIC = "consensus/run_status"
-
-#: s between an agent process's "alive" statuses once the run has started.
-HEARTBEAT_PERIOD = 0.2
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
 #: Samples and states: reliable and volatile, 64 messages kept per writer (the lockstep keeps
@@ -94,10 +88,6 @@ def type_name(msg_type) -> str:
     """'sensor_msgs/msg/JointState' for the class."""
     module = msg_type.__module__.split(".")
     return f"{module[0]}/{module[1]}/{msg_type.__name__}"
-
-
-def agent_name(index: int) -> str:
-    return f"agent_{index}"
 
 
 def stamp(nanoseconds: int) -> Time:
@@ -206,29 +196,29 @@ def _checked_state(frame: str, stamp_ns: int, position, velocity, agents: int, l
     return index, stamp_ns, values
 
 
-def agent_index(name: str, agents: int) -> int | None:
-    """i for 'agent_<i>' with i < agents, else None (the inverse of agent_name)."""
-    prefix = "agent_"
-    if name.startswith(prefix) and name[len(prefix):].isdigit() and int(name[len(prefix):]) < agents:
-        return int(name[len(prefix):])
-    return None
-
-
-class DropCounter(dict):
-    """Dropped messages counted per cause; ``count`` says whether to log this one (at most once a
-    second per cause, so that a flood of bad messages does not flood the log)."""
+class LogLimiter:
+    """Whether to log a refused message of some cause now: at most once a second per cause, so
+    that a flood of bad messages does not flood the log (the machines count every one)."""
 
     def __init__(self):
-        super().__init__()
         self._logged: dict[str, float] = {}
 
-    def count(self, cause: str) -> bool:
-        self[cause] = self.get(cause, 0) + 1
+    def due(self, cause: str) -> bool:
         now = time.monotonic()
         if now - self._logged.get(cause, -1.0) >= 1.0:
             self._logged[cause] = now
             return True
         return False
+
+
+def log(logger, level: str, text: str) -> None:
+    """``logger.<level>(text)``: rclpy ties a call site to one severity, so one call per level."""
+    if level == "error":
+        logger.error(text)
+    elif level == "warning":
+        logger.warning(text)
+    else:
+        logger.info(text)
 
 
 # --- status -----------------------------------------------------------------------------------
@@ -245,6 +235,27 @@ def status_message(name: str, message: str, level: bytes = DiagnosticStatus.OK, 
 
 def status_values(msg: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in msg.values}
+
+
+def status_level(msg: DiagnosticStatus) -> Level | None:
+    """The level of a received status, None for a value that is no level."""
+    value = int.from_bytes(bytes(msg.level), "little") if isinstance(msg.level, bytes) else int(msg.level)
+    return Level(value) if value in iter(Level) else None
+
+
+def report_message(name: str, report: Report) -> DiagnosticStatus:
+    """An agent's or an agent process's Report as published on the agent status topic."""
+    return status_message(name, report.message, bytes([int(report.level)]), **dict(report.values))
+
+
+def run_status_message(name: str, status: RunStatus, level: Level) -> DiagnosticStatus:
+    return status_message(name, status.phase.value, bytes([int(level)]), **status.values())
+
+
+def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
+    """The run status payload, or InputError: one decoder for the agents' tools, the recorder,
+    the bag analysis and ``watch``."""
+    return RunStatus.decode(msg.message, status_values(msg))
 
 
 # --- parameters -------------------------------------------------------------------------------

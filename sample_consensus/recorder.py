@@ -24,6 +24,7 @@ from . import protocol
 from .bag import BagWriter, qos_dict
 from .cdr import decode_joint_state
 from .errors import InputError
+from .lockstep import Phase
 from .spin import node_main
 
 
@@ -74,21 +75,22 @@ class RecorderNode(Node):
             self.states_at[stamp_ns] = self.states_at.get(stamp_ns, 0) + 1
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
-        values = protocol.status_values(msg)
-        self.run_phase = msg.message
-        if "config" in values:
-            config = json.loads(values["config"])
-            self.agents = int(config["agents"])
-            self.bag.custom_data.update({
-                "sample_consensus.config": values["config"], "sample_consensus.K": values.get("gain", ""),
-                "sample_consensus.T": values.get("transform", ""), "sample_consensus.seed": str(config["seed"]),
-                "sample_consensus.version": values.get("version", ""),
-            })
-            if "topologies" in values:
-                self.bag.custom_data["sample_consensus.topologies"] = values["topologies"]
-        if msg.message in ("finished", "aborted") and self._finished_at is None:
+        try:
+            status = protocol.decode_run_status(msg)
+        except InputError:
+            return   # not the supervisor's payload: recorded, but it says nothing of the run
+        self.run_phase = status.phase.value
+        self.agents = int(status.config["agents"])
+        self.bag.custom_data.update({
+            "sample_consensus.config": json.dumps(status.config), "sample_consensus.K": json.dumps(status.gain),
+            "sample_consensus.T": json.dumps(status.transform), "sample_consensus.seed": str(status.config["seed"]),
+            "sample_consensus.version": status.version,
+        })
+        if status.topologies is not None:
+            self.bag.custom_data["sample_consensus.topologies"] = json.dumps(status.topologies)
+        if status.phase in (Phase.FINISHED, Phase.ABORTED) and self._finished_at is None:
             self._finished_at = time.monotonic()
-            self.final_sample = int(values.get("sample", -1))
+            self.final_sample = status.sample
 
     def _watch(self) -> None:
         if not self.ready and self.agents is not None:

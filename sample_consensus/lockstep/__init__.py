@@ -1,0 +1,228 @@
+"""The lockstep protocol of the agents and the supervisor, as pure state machines (no ROS).
+
+A machine takes plain events (a sample, a topology, a state, a status, the time now) and returns
+plain actions (publish this state, hold this input, report this status, re-issue this sample,
+end). Time enters only as an argument. The rclpy nodes decode a message, call the machine and
+publish what it returns; the tests run whole teams of machines under adversarial schedules.
+
+``agent.AgentMachine`` and ``agent.HostMachine`` are one agent and one agent process;
+``supervisor.SupervisorMachine`` runs the schedule, the barrier, loss detection and the report.
+This module holds what both sides and the tools share: names, defaults, run phases, the run
+status payload, the actions and the awake clock.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+#: s without an agent's state (and without any message of it) before the supervisor loses it.
+AGENT_TIMEOUT = 2.0
+#: s without a message from the supervisor, after the start, before agents hold zero and stop.
+SUPERVISOR_TIMEOUT = 3.0
+#: s an agent waits for its first sample; s the supervisor waits for every agent to be ready.
+AGENT_START_TIMEOUT = 120.0
+SUPERVISOR_START_TIMEOUT = 60.0
+#: s between an agent process's "alive" statuses, and between the supervisor's "running" ones.
+HEARTBEAT_PERIOD = 0.2
+RUN_STATUS_PERIOD = 0.5
+#: Longest gap between two of its own ticks that a judge counts as time it was awake to listen.
+#: A longer gap is the judge's own stall (a frozen or starved process): its messages are still
+#: queued, so that time is nobody's silence.
+MAX_AWAKE_GAP = 0.25
+#: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
+LOSS_POLICIES = ("abort", "drop")
+
+SAMPLE_TOPIC = "consensus/sample"
+TOPOLOGY_TOPIC = "consensus/topology"
+STATES_TOPIC = "consensus/states"
+AGENT_STATUS_TOPIC = "consensus/agent_status"
+RUN_STATUS_TOPIC = "consensus/run_status"
+
+#: Agent status messages (``consensus/agent_status``) the supervisor acts on.
+READY = "ready"
+ALIVE = "alive"
+RUNNING = "running"
+
+
+class Phase(str, enum.Enum):
+    """The run's phase, published as the run status message."""
+
+    WAITING = "waiting"
+    RUNNING = "running"
+    FINISHED = "finished"
+    ABORTED = "aborted"
+    INTERRUPTED = "interrupted"
+
+    @property
+    def ended(self) -> bool:
+        return self in (Phase.FINISHED, Phase.ABORTED, Phase.INTERRUPTED)
+
+
+class Level(enum.IntEnum):
+    """Severity of a status, as diagnostic_msgs/DiagnosticStatus levels."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+
+
+def agent_name(index: int) -> str:
+    return f"agent_{index}"
+
+
+def agent_index(name: str, agents: int) -> int | None:
+    """i for 'agent_<i>' with i < agents, else None (the inverse of agent_name)."""
+    prefix = "agent_"
+    digits = name[len(prefix):]
+    if name.startswith(prefix) and digits.isdigit() and len(digits) < 10 and int(digits) < agents:
+        return int(digits)
+    return None
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """The payload of ``consensus/run_status``: what an agent, a recorder or a foreign tool
+    needs to know of the run (the gain every agent applies, T, the config), as key/value strings.
+    """
+
+    phase: Phase
+    sample: int
+    steps: int
+    gain: list
+    transform: list
+    config: dict
+    version: str
+    topologies: list | None = None
+    reason: str = ""
+
+    def values(self) -> dict[str, str]:
+        values = {"sample": str(self.sample), "steps": str(self.steps), "gain": json.dumps(self.gain),
+                  "transform": json.dumps(self.transform), "config": json.dumps(self.config),
+                  "version": self.version}
+        if self.topologies is not None:
+            values["topologies"] = json.dumps(self.topologies)
+        if self.reason:
+            values["reason"] = self.reason
+        return values
+
+    @classmethod
+    def decode(cls, message: str, values: dict[str, str]) -> "RunStatus":
+        """The payload of a received status, or InputError naming what is missing or wrong."""
+        try:
+            phase = Phase(message)
+            topologies = values.get("topologies")
+            return cls(phase, int(values["sample"]), int(values["steps"]), json.loads(values["gain"]),
+                       json.loads(values["transform"]), json.loads(values["config"]), values["version"],
+                       None if topologies is None else json.loads(topologies), values.get("reason", ""))
+        except (KeyError, ValueError, TypeError) as error:
+            raise InputError(f"run status {message[:40]!r}: not a run status ({type(error).__name__}: "
+                             f"{str(error)[:80]})") from None
+
+
+class AwakeClock:
+    """The time a judge was awake to listen, advanced by its own ticks.
+
+    A gap between two ticks counts at most ``MAX_AWAKE_GAP``: when a process is frozen or starved,
+    the messages sent to it meanwhile are still queued, unread, so the gap is its own stall, not
+    the silence of whoever it judges. Silences are measured on this clock.
+    """
+
+    def __init__(self, now: float, max_gap: float = MAX_AWAKE_GAP):
+        self.max_gap = max_gap
+        self.last_tick = now
+        self.awake = 0.0
+
+    def tick(self, now: float) -> float:
+        gap = now - self.last_tick
+        self.last_tick = max(now, self.last_tick)
+        self.awake += min(max(gap, 0.0), self.max_gap)
+        return self.awake
+
+
+# --- actions ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PublishState:
+    """Agent ``agent_id``'s state at t_k (dimensions, n) and the input held up to it (dimensions, m)."""
+
+    agent_id: int
+    stamp_ns: int
+    state: np.ndarray
+    held_input: np.ndarray
+
+
+@dataclass(frozen=True)
+class HoldInput:
+    """Agent ``agent_id`` holds ``held_input`` from t_k on: u_i(t_k) of sample k, topology id."""
+
+    agent_id: int
+    k: int
+    stamp_ns: int
+    topology_id: int
+    held_input: np.ndarray
+
+
+@dataclass(frozen=True)
+class Report:
+    """A status of agent ``agent_id`` (or, for None, of its process ``host``) to publish."""
+
+    agent_id: int | None
+    message: str
+    level: Level = Level.OK
+    values: tuple = ()          # (key, value) pairs
+
+
+@dataclass(frozen=True)
+class Drop:
+    """A message refused and counted under ``cause``; ``report`` says whether the agent should
+    also publish its counts (only while it is in the team)."""
+
+    agent_id: int | None
+    cause: str
+    detail: str
+    level: str = "warning"
+    report: bool = False
+
+
+@dataclass(frozen=True)
+class PublishSample:
+    k: int
+    stamp_ns: int
+    topology_id: int
+
+
+@dataclass(frozen=True)
+class PublishTopology:
+    topology_id: int
+    stamp_ns: int
+    weights: np.ndarray
+
+
+@dataclass(frozen=True)
+class PublishRunStatus:
+    status: RunStatus
+    level: Level = Level.OK
+
+
+@dataclass(frozen=True)
+class Log:
+    level: str          # "info", "warning", "error"
+    text: str
+
+
+@dataclass(frozen=True)
+class Progress:
+    record: dict
+
+
+@dataclass(frozen=True)
+class Ended:
+    """The run is over; ``report`` is the summary to write."""
+
+    report: dict

@@ -1,0 +1,310 @@
+"""One agent of the lockstep, and the process that hosts several (no ROS, no clock).
+
+At sample k the agent advances its own state from t_{k-1} to t_k under the input it held (the
+core's exact ZOH step), publishes x_i(t_k) stamped t_k, and, once it has the topology the sample
+names and every neighbour's state stamped t_k, computes u_i(t_k) and holds it. Messages are
+matched by stamp and topology id, never by arrival order: a sample that arrives early waits in a
+queue, states of the next instant wait in a buffer. Every agent draws the schedule from the seed
+it holds, as the supervisor does, so it knows the sampling instants: a sample off the schedule is
+refused, and a state is kept only for the current or the next instant (the lockstep never needs
+another), so no flood of states can fill the buffer. A sample re-issued (same k and t_k, another
+topology) makes the agent recompute u_k: that is how the supervisor drops a lost agent; an agent
+left with no edge has been dropped, and ends quietly.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from ..controller import agent_law
+from ..dynamics import seconds
+from ..errors import InputError
+from ..schedule import draw_schedule, initial_model_state
+from ..state_layout import StateLayout
+from ..topology import laplacian, validate_team_topology
+from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, SUPERVISOR_TIMEOUT, AwakeClock,
+               Drop, HoldInput, Level, Phase, PublishState, Report, agent_name)
+
+#: Samples back whose late states are expected (a neighbour of others, still on its way).
+RECENT_INSTANTS = 4
+
+
+class AgentMachine:
+    """Agent ``agent_id``: its state, its held input and the sampled law; events in, actions out."""
+
+    def __init__(self, config, agent_id: int, *, now: float = 0.0, start_timeout: float = AGENT_START_TIMEOUT,
+                 supervisor_timeout: float = SUPERVISOR_TIMEOUT, sample_of: dict[int, int] | None = None):
+        self.config = config
+        #: k of each sampling instant t_k (ns), from the schedule of the config's seed
+        self.sample_of = schedule_index(config) if sample_of is None else sample_of
+        self.agent_id = agent_id
+        self.start_timeout = start_timeout
+        self.supervisor_timeout = supervisor_timeout
+        self.law, _ = agent_law(config)
+        self.layout = StateLayout.of(config)
+        self.state = initial_model_state(config, self.layout.states)[agent_id]   # (dimensions, n)
+        self.held_input = np.zeros((config.dimensions, self.layout.inputs))
+        self.last_stamp_ns: int | None = None
+
+        self.pending_samples: deque[tuple[int, int, int]] = deque()
+        self.current: tuple[int, int, int] | None = None     # sample whose input is not computed yet
+        self.taken: tuple[int, int, int] | None = None       # the last sample whose input was computed
+        self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
+        self.neighbour_states: dict[int, dict[int, list]] = {}   # t ns -> agent -> flat state
+        self.dropped: dict[str, int] = {}
+        self.finished = False
+        self.failure: str | None = None
+
+        self.clock = AwakeClock(now)
+        self.started = False
+        self.heard_supervisor = 0.0                          # on the awake clock
+        self._reported_readers: int | None = None
+
+    @property
+    def name(self) -> str:
+        return agent_name(self.agent_id)
+
+    def dropped_summary(self) -> str:
+        return ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
+
+    def report(self, message: str, level: Level = Level.OK, **values) -> Report:
+        values = {"agent_id": self.agent_id, "dropped": self.dropped_summary(), **values}
+        return Report(self.agent_id, message, level, tuple((k, str(v)) for k, v in values.items()))
+
+    def _drop(self, cause: str, detail: str, level: str = "warning") -> list:
+        self.dropped[cause] = self.dropped.get(cause, 0) + 1
+        return [Drop(self.agent_id, cause, detail, level, report=not self.finished)]
+
+    def _fail(self, reason: str) -> list:
+        self.failure = reason
+        self.finished = True
+        self.held_input[:] = 0.0
+        return [self.report(reason, Level.ERROR)]
+
+    # --- events -----------------------------------------------------------------------------
+
+    def on_discovery(self, readers_matched: bool, state_readers: int, host: str) -> list:
+        """Before the start: 'ready' once the process's readers have matched every writer they
+        need, and again whenever the number of readers of this agent's states changes."""
+        if self.started or self.finished or not readers_matched or state_readers == self._reported_readers:
+            return []
+        self._reported_readers = state_readers
+        return [self.report(READY, host=host, state_readers=state_readers)]
+
+    def on_tick(self, now: float) -> list:
+        """No first sample within start_timeout, or a supervisor silent for supervisor_timeout
+        after the start (both on the awake clock): hold zero input and stop."""
+        awake = self.clock.tick(now)
+        if self.finished:
+            return []
+        if not self.started:
+            if awake > self.start_timeout:
+                return self._fail(f"no sample from a supervisor within {self.start_timeout:.0f} s")
+            return []
+        if awake - self.heard_supervisor > self.supervisor_timeout:
+            return self._fail(f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input")
+        return []
+
+    def on_run_status(self, phase: Phase) -> list:
+        """Any run status is a sign of the supervisor's life; a final one ends the agent."""
+        self.heard_supervisor = self.clock.awake
+        if phase == Phase.RUNNING:
+            self.started = True   # from now on a silent supervisor is noticed, first sample or not
+        if phase in (Phase.FINISHED, Phase.ABORTED) and not self.finished:
+            self.finished = True
+            self.held_input[:] = 0.0
+            return [self.report("finished")]
+        return []
+
+    def on_sample(self, k: int, stamp_ns: int, topology_id: int) -> list:
+        self.heard_supervisor = self.clock.awake
+        self.started = True
+        if self.finished:
+            return []
+        self.pending_samples.append((k, stamp_ns, topology_id))
+        return self._advance()
+
+    def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "") -> list:
+        """A validated topology, or (weights None) one refused for leaving the certified region.
+
+        The supervisor publishes only topologies it has validated, so a refused one is foreign:
+        it is counted and the agent goes on waiting for the supervisor's topology of that id.
+        """
+        if self.finished:
+            return []
+        if weights is None:
+            return self._drop("refused topology", error, level="error")
+        row = laplacian(weights)[self.agent_id]
+        if topology_id in self.rows:
+            if np.array_equal(self.rows[topology_id][0][0], row):
+                return []
+            return self._drop("conflicting topology", f"a second topology {topology_id}: the first is kept",
+                              level="error")
+        self.rows[topology_id] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
+        return self._advance()
+
+    def on_malformed(self, cause: str, detail: str) -> list:
+        return self._drop(cause, detail)
+
+    def on_state(self, index: int, stamp_ns: int, values: list) -> list:
+        if self.finished:
+            return []   # out of the team: nothing is buffered any more
+        frame = agent_name(index)
+        k = self.sample_of.get(stamp_ns)
+        if k is None:
+            return self._drop("stamp not a sample", f"{frame} at t={stamp_ns} ns")
+        current = -1 if self.last_stamp_ns is None else self.sample_of[self.last_stamp_ns]
+        if k < current:   # late: a neighbour of others, our own echo; or a replay
+            return [] if current - k <= RECENT_INSTANTS else self._drop("stale state", f"{frame} at sample {k}")
+        if index == self.agent_id:
+            if stamp_ns != self.last_stamp_ns or values != self.state.ravel().tolist():
+                return self._drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
+            return []   # our own sample, echoed back by the shared topic
+        if k > current + 1 + (current < 0):
+            return self._drop("state ahead of the lockstep", f"{frame} at sample {k}, this agent at {current}")
+        states = self.neighbour_states.setdefault(stamp_ns, {})
+        if index in states:
+            same = states[index] == values
+            return self._drop("duplicate state" if same else "conflicting duplicate",
+                              f"{frame} at t={stamp_ns} ns" + ("" if same else ": a second sender claims this agent"))
+        states[index] = values
+        if self.current is not None and self.current[1] == stamp_ns:
+            return self._advance()   # a state of another instant changes nothing until its sample starts
+        return []
+
+    # --- the sampled law --------------------------------------------------------------------
+
+    def _next_sample(self) -> list:
+        """Start the next queued sample: step to its instant and publish, or recompute a re-issue."""
+        k, stamp_ns, topology_id = self.pending_samples.popleft()
+        if self.sample_of.get(stamp_ns) != k:
+            return self._drop("sample off the schedule", f"sample {k} at t={stamp_ns} ns", level="error")
+        if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
+            if self.taken is not None and self.taken[:2] == (k, stamp_ns) and topology_id > self.taken[2]:
+                self.current = (k, stamp_ns, topology_id)   # re-issued with a newer topology: recompute u_k
+                return []
+            return self._drop("duplicate sample", f"sample {k} at t={stamp_ns} ns")
+        if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+            return self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
+        actions = []
+        if self.last_stamp_ns is not None:
+            self.state = self.law.step(self.state, self.held_input, seconds(stamp_ns - self.last_stamp_ns))
+        self.last_stamp_ns = stamp_ns
+        for old in [s for s in self.neighbour_states if s < stamp_ns]:
+            del self.neighbour_states[old]
+        actions.append(PublishState(self.agent_id, stamp_ns, self.state.copy(), self.held_input.copy()))
+        self.neighbour_states.setdefault(stamp_ns, {})[self.agent_id] = self.state.ravel().tolist()
+        self.current = (k, stamp_ns, topology_id)
+        return actions
+
+    def _route_around(self, missing: list[int]) -> bool:
+        """Blocked on neighbours that a newer topology (a later sample re-issued after a drop) has
+        removed from the team: compute this input with that topology instead. True if so.
+
+        Only a re-issue (a sample queued again with a newer topology) says that an agent left: a
+        scheduled switch at the next sample does not, and the neighbours' states of this instant
+        may still be on their way.
+        """
+        k, stamp_ns, topology_id = self.current
+        first_issue: dict[int, int] = {}
+        for later, _, newer in self.pending_samples:
+            reissued = newer > first_issue.setdefault(later, newer)   # a replayed copy is no re-issue
+            if reissued and newer > topology_id and newer in self.rows:
+                row = self.rows[newer][0][0]
+                if all(row[j] == 0 for j in missing) and row.any():
+                    self.current = (k, stamp_ns, newer)
+                    return True
+        return False
+
+    def _advance(self) -> list:
+        """Take every step the messages received so far allow."""
+        actions = []
+        while not self.finished:
+            if self.current is not None and self.pending_samples and self.pending_samples[0][:2] == self.current[:2]:
+                again = self.pending_samples.popleft()
+                if again[2] > self.current[2]:
+                    self.current = again   # re-issued while we wait: its newer topology applies
+                else:
+                    actions += self._drop("duplicate sample", f"sample {again[0]} at t={again[1]} ns")
+                continue
+            if self.current is None:
+                if not self.pending_samples:
+                    return actions
+                actions += self._next_sample()
+                continue
+            k, stamp_ns, topology_id = self.current
+            if topology_id not in self.rows:
+                return actions   # its topology is still on its way
+            row, neighbours = self.rows[topology_id]
+            if not row.any():
+                self.finished = True
+                self.held_input[:] = 0.0
+                self.neighbour_states.clear()
+                self.pending_samples.clear()
+                return actions + [self.report("dropped from the team", sample=k)]
+            states = self.neighbour_states[stamp_ns]   # our own state is in since the sample started
+            missing = [j for j in neighbours if j not in states]
+            if missing:
+                if not self._route_around(missing):
+                    return actions
+                continue
+            team = np.zeros((self.config.agents, self.layout.size))
+            for j in neighbours:
+                team[j] = states[j]
+            self.held_input = self.law.input(row, team.reshape(-1, *self.state.shape))[0]
+            actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input.copy()))
+            self.taken, self.current = self.current, None
+            for old in [t for t in self.rows if t < topology_id]:
+                del self.rows[old]
+        return actions
+
+
+class HostMachine:
+    """The agents of one process: every event goes to each, and the process's heartbeat.
+
+    After the start the process says every HEARTBEAT_PERIOD that its agents are alive: an agent
+    blocked on a lost neighbour is then not taken for lost itself (a process dies with all its
+    agents).
+    """
+
+    def __init__(self, config, ids, *, now: float = 0.0, **agent_options):
+        sample_of = schedule_index(config)
+        self.agents = [AgentMachine(config, agent_id, now=now, sample_of=sample_of, **agent_options)
+                       for agent_id in ids]
+        self.name = f"agent_host_{self.agents[0].agent_id}"
+        self._last_heartbeat = now
+
+    @property
+    def done(self) -> bool:
+        return all(agent.finished for agent in self.agents)
+
+    def each(self, event: str, *args) -> list:
+        return [action for agent in self.agents for action in getattr(agent, event)(*args)]
+
+    def on_tick(self, now: float) -> list:
+        actions = self.each("on_tick", now)
+        if now - self._last_heartbeat >= HEARTBEAT_PERIOD:
+            self._last_heartbeat = now
+            alive = [str(agent.agent_id) for agent in self.agents if agent.started and not agent.finished]
+            if alive:
+                actions.append(Report(None, ALIVE, Level.OK, (("agents", ",".join(alive)),)))
+        return actions
+
+    def on_topology(self, topology_id: int, weights: np.ndarray) -> list:
+        """A topology for the team, checked once for all agents against the certified region."""
+        try:
+            validate_team_topology(weights, self.agents[0].config.region, f"topology {topology_id}")
+        except InputError as error:
+            return self.each("on_topology", topology_id, None, str(error))
+        return self.each("on_topology", topology_id, weights)
+
+    def on_discovery(self, readers_matched: bool, state_readers: list[int]) -> list:
+        return [action for agent, readers in zip(self.agents, state_readers)
+                for action in agent.on_discovery(readers_matched, readers, self.name)]
+
+
+def schedule_index(config) -> dict[int, int]:
+    """{t_k ns: k} of the config's schedule: the instants every agent can check samples against."""
+    return {int(stamp): k for k, stamp in enumerate(draw_schedule(config).stamps_ns)}

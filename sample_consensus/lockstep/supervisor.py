@@ -1,0 +1,425 @@
+"""The supervisor of the lockstep: schedule, barrier, loss detection, drop policy, report.
+
+The schedule comes from the core's ``draw_schedule`` (the simulator's own), and every topology
+is validated against the certified region before it is published. Sample 0 goes out once every
+agent has said it is ready and every match exists on both sides. Sample k+1 goes out when the
+states stamped t_k of every agent in the team are in (in paced mode also not before h_k *
+time_scale has passed).
+
+An agent whose state of the current sample is missing after ``agent_timeout``, and that has sent
+nothing for that long, is lost: the run aborts (``abort``), or (``drop``) the agent leaves the
+team: the topology in force, and every later one, is rebuilt on the others inside the certified
+region and sample k is re-issued with it. Silences are measured on the supervisor's awake clock:
+its own stall, with messages still queued for it, is no agent's silence.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import __version__
+from ..certificate import certify
+from ..controller import agent_law
+from ..dynamics import seconds
+from ..errors import InputError
+from ..schedule import draw_schedule
+from ..simulate import SimulationResult, state_disagreement, state_lyapunov
+from ..state_layout import StateLayout
+from ..topology import nonzero_spectrum, random_topologies, validate_topology
+from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, READY, SAMPLE_TOPIC, STATES_TOPIC,
+               SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log, Phase,
+               Progress, PublishRunStatus, PublishSample, PublishTopology, RunStatus, agent_index,
+               agent_name)
+
+#: What the ROS graph calls a node whose name discovery has not brought yet.
+UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
+#: Graph checks a publisher may stay nameless before it counts as foreign.
+UNNAMED_CHECKS = 4
+#: s between two progress records.
+PROGRESS_PERIOD = 0.2
+#: A sample whose missing agents are still heard (blocked, not dead) aborts after this many
+#: agent timeouts.
+STALL_TIMEOUTS = 5
+
+
+class SupervisorMachine:
+    """One experiment: the schedule of (seed, run 0), the lockstep and the report."""
+
+    def __init__(self, config, *, name: str = "supervisor", now: float = 0.0, paced: bool = False,
+                 time_scale: float = 1.0, start_timeout: float = SUPERVISOR_START_TIMEOUT,
+                 agent_timeout: float = AGENT_TIMEOUT, on_agent_loss: str = "abort", observers=()):
+        if on_agent_loss not in LOSS_POLICIES:
+            raise InputError(f"on_agent_loss: must be one of {', '.join(LOSS_POLICIES)} (got {on_agent_loss!r})")
+        self.config = config
+        self.name = name
+        self.paced, self.time_scale = paced, time_scale
+        self.start_timeout, self.agent_timeout, self.on_agent_loss = start_timeout, agent_timeout, on_agent_loss
+        self.observers = list(observers)
+        law, self.transform = agent_law(config)
+        self.gain = law.gain[0] if law.double_integrator else law.gain
+        self.certificate = _certificate(law, self.transform, config.region)
+        if not self.certificate.certified:
+            raise InputError(f"gain {self.gain.tolist()} is not certified for {config.region}")
+        self.layout = StateLayout.of(config)
+        self.file_topologies = config.topologies_from_file()
+        self.schedule = draw_schedule(config, file_topologies=self.file_topologies)
+        for index, weights in enumerate(self.schedule.weights):
+            validate_topology(weights, config.region, f"scheduled topology {index}")
+        self.stamps_ns = self.schedule.stamps_ns
+
+        n, d, steps = config.agents, config.dimensions, config.steps
+        self.state = np.full((steps + 1, n, d, self.layout.states), np.nan)
+        self.active = np.ones(n, dtype=bool)
+        self.disagreement: list[float] = []
+        self.lyapunov: list[float] = []
+        self.completed = 0
+        self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
+        self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
+        self.dropped: dict[str, int] = {}
+        self.events: list[dict] = []
+        self.foreign_publishers: set[tuple[str, str]] = set()
+        self._unnamed_checks: dict[str, int] = {}           # topic -> checks in a row with a nameless publisher
+        self.k = -1                                          # last sample published
+        self.topology_id = -1                                # last topology published
+        self.in_force: np.ndarray | None = None
+        self.phase = Phase.WAITING
+        self.report: dict | None = None
+
+        self.clock = AwakeClock(now)
+        self.last_heard = np.zeros(n)                        # awake time of each agent's last message
+        self._started_wall: float | None = None
+        self._published_wall = now
+        self._published_awake = 0.0
+        self._last_progress = -np.inf
+
+    @property
+    def done(self) -> bool:
+        return self.phase.ended
+
+    def status(self, level: Level = Level.OK, reason: str = "") -> PublishRunStatus:
+        topologies = None if self.file_topologies is None else self.file_topologies.tolist()
+        return PublishRunStatus(RunStatus(self.phase, self.k, self.config.steps, self.gain.tolist(),
+                                          self.transform.tolist(), self.config.parameters(), __version__,
+                                          topologies, reason), level)
+
+    def start(self) -> list:
+        """What the supervisor publishes as it comes up."""
+        return [self.status()]
+
+    def _drop(self, cause: str, detail: str) -> list:
+        self.dropped[cause] = self.dropped.get(cause, 0) + 1
+        return [Drop(None, cause, detail)]
+
+    # --- events -----------------------------------------------------------------------------
+
+    def on_tick(self, now: float, sample_readers: int = 0, topology_readers: int = 0,
+                state_writers: int = 0) -> list:
+        """The periodic check; while waiting, the match counts of the supervisor's endpoints."""
+        self.clock.tick(now)
+        if self.phase == Phase.WAITING:
+            expected = {agent_name(i) for i in range(self.config.agents)}
+            if self._everyone_matched(expected, sample_readers, topology_readers, state_writers):
+                return self._start(now)
+            if self.clock.awake > self.start_timeout:
+                missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
+                return self._abort(now, f"not every agent was ready within {self.start_timeout:.0f} s; "
+                                        f"missing: {', '.join(missing[:10])}")
+            return []
+        if self.phase == Phase.RUNNING:
+            return (self._maybe_publish_next(now) if self.paced else []) + self._check_for_lost_agents(now)
+        return []
+
+    def on_heartbeat(self, publishers: dict[str, list[str]]) -> list:
+        """Every RUN_STATUS_PERIOD: repeat the running status (agents tell a silent supervisor from
+        a slow one by it) and check the graph, ``publishers`` by topic, for foreign writers."""
+        if self.phase != Phase.RUNNING:
+            return []
+        return [self.status()] + self._check_foreign_publishers(publishers)
+
+    def on_agent_status(self, name: str, message: str, level: Level, values: dict[str, str], now: float) -> list:
+        self._heard(name)
+        if message == ALIVE:   # a process's heartbeat, for all its agents
+            for agent in filter(None, values.get("agents", "").split(",")[:self.config.agents]):
+                self._heard(agent_name(int(agent)) if agent.isdigit() and len(agent) < 10 else "")
+            return []
+        if values.get("dropped"):
+            self.agent_reports[name] = values["dropped"][:1000]
+        if message == READY and self.phase == Phase.WAITING:
+            self.ready_agents[name] = values
+        index = agent_index(name, self.config.agents)
+        if level == Level.ERROR and not self.done and index is not None and self.active[index]:
+            return self._abort(now, f"{name} failed: {message[:200]}")
+        return []
+
+    def on_malformed_state(self, detail: str) -> list:
+        return self._drop("malformed state", detail) if self.phase == Phase.RUNNING else []
+
+    def on_state(self, index: int, stamp_ns: int, values: list, now: float) -> list:
+        if self.phase != Phase.RUNNING:
+            return []
+        self.last_heard[index] = self.clock.awake
+        k = self.k
+        frame = agent_name(index)
+        if stamp_ns != self.stamps_ns[k]:
+            return self._drop("state not of the current sample", f"{frame} at t={stamp_ns} ns")
+        if not self.active[index]:
+            return self._drop("state of a dropped agent", f"{frame} at t={stamp_ns} ns")
+        if not np.isnan(self.state[k, index, 0, 0]):
+            same = self.state[k, index].ravel().tolist() == values
+            return self._drop("duplicate state" if same else "conflicting duplicate", f"{frame} at t={stamp_ns} ns")
+        self.state[k, index] = self.layout.array(values)
+        return self._sample_complete(k, now) if self._complete(k) else []
+
+    def interrupt(self, now: float) -> list:
+        """Ctrl-C or SIGTERM: keep what the run produced, marked as interrupted."""
+        if self.done:
+            return []
+        self.phase = Phase.INTERRUPTED
+        self.report = self._build_report(now, "interrupted by a signal")
+        return [Ended(self.report)]
+
+    # --- the lockstep -----------------------------------------------------------------------
+
+    def _heard(self, name: str) -> None:
+        index = agent_index(name, self.config.agents)
+        if index is not None:
+            self.last_heard[index] = self.clock.awake
+
+    def _everyone_matched(self, expected: set[str], sample_readers: int, topology_readers: int,
+                          state_writers: int) -> bool:
+        """Every agent and observer ready, and every match on both sides: each agent's state
+        writer has matched every host's reader, every observer's and ours; our writers have
+        matched every host and observer."""
+        if not expected | set(self.observers) <= set(self.ready_agents):
+            return False
+        readers = len({self.ready_agents[name].get("host") for name in expected}) + len(self.observers)
+        return (all(_count(self.ready_agents[name].get("state_readers")) >= readers + 1 for name in expected)
+                and sample_readers >= readers and topology_readers >= readers and state_writers >= len(expected))
+
+    def _start(self, now: float) -> list:
+        self._started_wall = now
+        self.phase = Phase.RUNNING
+        return [Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
+                self.status(), *self._publish_sample(0, now)]
+
+    def _publish_topology(self, weights: np.ndarray, stamp_ns: int) -> list:
+        self.topology_id += 1
+        self.in_force = weights
+        return [PublishTopology(self.topology_id, stamp_ns, weights)]
+
+    def _publish_sample(self, k: int, now: float) -> list:
+        stamp_ns = int(self.stamps_ns[k])
+        actions = []
+        if self.schedule.switches_at(k):
+            scheduled = self.schedule.weights[self.schedule.topology_index[k]]
+            if self.active.all():
+                weights = scheduled
+            else:
+                weights, actions = self._team_topology(scheduled, k, now)
+                if weights is None:
+                    return actions
+            actions += self._publish_topology(weights, stamp_ns)
+        self.k = k
+        self._published_wall, self._published_awake = now, self.clock.awake
+        return actions + [PublishSample(k, stamp_ns, self.topology_id)]
+
+    def _complete(self, k: int) -> bool:
+        return not np.isnan(self.state[k, self.active, 0, 0]).any()
+
+    def _sample_complete(self, k: int, now: float) -> list:
+        team = self.active
+        self.completed = k + 1
+        self.disagreement.append(float(state_disagreement(self.state[k, team])))
+        self.lyapunov.append(float(state_lyapunov(self.state[k, team], self.transform)))
+        actions = self._progress(k, now)
+        if k == self.config.steps or self.disagreement[-1] < self.config.tolerance:
+            return actions + self._finish(now, Phase.FINISHED, "")
+        return actions + self._maybe_publish_next(now)
+
+    def _maybe_publish_next(self, now: float) -> list:
+        k = self.k
+        if k < 0 or not self._complete(k) or len(self.disagreement) <= k:
+            return []
+        if self.paced and now - self._published_wall < float(seconds(self.schedule.h_ns[k])) * self.time_scale:
+            return []
+        return self._publish_sample(k + 1, now)
+
+    # --- losing an agent --------------------------------------------------------------------
+
+    def _check_for_lost_agents(self, now: float) -> list:
+        """While sample k waits longer than agent_timeout, an agent of the team that has sent
+        nothing (no state, no heartbeat) for that long is lost, whether its own state of k is in
+        or not: a dying process may leave a neighbour blocked on a state it never delivered to
+        it. One that is still heard is blocked on a lost neighbour; it goes on once the lost
+        one is dropped (the re-issued sample's topology routes around it)."""
+        k = self.k
+        if k < 0 or self._complete(k):
+            return []
+        awake = self.clock.awake
+        waited = awake - self._published_awake
+        if waited <= self.agent_timeout:
+            return []
+        missing = self.active & np.isnan(self.state[k, :, 0, 0])
+        lost = [int(i) for i in np.flatnonzero(self.active & (awake - self.last_heard > self.agent_timeout))]
+        if not lost:
+            if waited > STALL_TIMEOUTS * self.agent_timeout:
+                blocked = ", ".join(agent_name(i) for i in np.flatnonzero(missing))
+                return self._abort(now, f"sample {k} stalled: {blocked} still heard but sent no state for {waited:.1f} s")
+            return []
+        names = ", ".join(agent_name(i) for i in lost)
+        self.events.append({"sample": k, "event": "agent lost", "agents": lost, "policy": self.on_agent_loss,
+                            "waited_s": round(waited, 3)})
+        if self.on_agent_loss == "abort":
+            return self._abort(now, f"lost {names} at sample {k}: no state within {self.agent_timeout:.1f} s")
+        self.active[lost] = False
+        actions = [Log("warning", f"lost {names} at sample {k}; dropping from the team")]
+        if self.active.sum() < 2:
+            return actions + self._abort(now, f"lost {names} at sample {k}: fewer than two agents left")
+        weights, rebuilt = self._team_topology(self.in_force, k, now)
+        actions += rebuilt
+        if weights is None:
+            return actions
+        actions += self._publish_topology(weights, int(self.stamps_ns[k]))
+        self._published_wall, self._published_awake = now, awake
+        actions.append(PublishSample(k, int(self.stamps_ns[k]), self.topology_id))
+        return actions + (self._sample_complete(k, now) if self._complete(k) else [])
+
+    def _team_topology(self, weights: np.ndarray, k: int, now: float) -> tuple[np.ndarray | None, list]:
+        """``weights`` on the agents still in the team, inside the certified region: the dropped
+        agents' edges removed, then if need be rescaled, then if need be redrawn; None (and the
+        run aborted) if no balanced topology in the region can be built."""
+        region = self.config.region
+        team = np.flatnonzero(self.active)
+        reduced = np.zeros_like(weights)
+        reduced[np.ix_(team, team)] = weights[np.ix_(team, team)]
+        candidates = [("reduced", reduced)]
+        spectrum = nonzero_spectrum(reduced[np.ix_(team, team)])
+        if spectrum[0] > 1e-9:
+            low, high = region.lambda_min / spectrum[0], region.lambda_max / spectrum[-1]
+            if low <= high:
+                candidates.append(("rescaled", reduced * np.sqrt(low * high)))
+        try:
+            rng = np.random.default_rng([self.config.seed, k, 2])
+            redrawn = np.zeros_like(weights)
+            redrawn[np.ix_(team, team)] = random_topologies(rng, 1, team.size, region)[0]
+            candidates.append(("redrawn", redrawn))
+        except InputError:
+            pass
+        for how, candidate in candidates:
+            try:   # on the whole team: a reduction that isolates an agent is not a topology for it
+                validate_topology(candidate[np.ix_(team, team)], region, f"topology for the remaining {team.size} agents")
+            except InputError:
+                continue
+            self.events.append({"sample": k, "event": "topology rebuilt", "how": how, "agents": team.tolist()})
+            return candidate, []
+        return None, self._abort(now, f"no balanced topology inside the certified region for the remaining "
+                                      f"agents at sample {k}")
+
+    def _check_foreign_publishers(self, publishers: dict[str, list[str]]) -> list:
+        """Publishers that are not the team's: an impostor shows as an extra endpoint.
+
+        The graph can know an endpoint before the name of its node (it then says
+        _NODE_NAME_UNKNOWN_): such an endpoint counts as foreign only once it has stayed nameless
+        for UNNAMED_CHECKS checks in a row (a non-ROS writer, say), not on its first sight.
+        """
+        own = {agent_name(i) for i in range(self.config.agents)}
+        actions = []
+        for topic, allowed in (("/" + STATES_TOPIC, own), ("/" + SAMPLE_TOPIC, {self.name}),
+                               ("/" + TOPOLOGY_TOPIC, {self.name})):
+            per_node: dict[str, int] = {}
+            for node in publishers.get(topic, []):
+                per_node[node] = per_node.get(node, 0) + 1
+            unnamed = UNNAMED_NODE in per_node
+            self._unnamed_checks[topic] = self._unnamed_checks.get(topic, 0) + 1 if unnamed else 0
+            if unnamed and self._unnamed_checks[topic] < UNNAMED_CHECKS:
+                del per_node[UNNAMED_NODE]
+            for node, count in per_node.items():
+                if (node not in allowed or count > 1) and (topic, node) not in self.foreign_publishers:
+                    self.foreign_publishers.add((topic, node))
+                    what = f"a second publisher in the name of {node}" if node in allowed else f"foreign node {node!r}"
+                    actions.append(Log("error", f"{what} publishes on {topic}"))
+                    self.events.append({"sample": self.k, "event": "foreign publisher", "topic": topic,
+                                        "node": node, "publishers": count})
+        return actions
+
+    # --- the end ----------------------------------------------------------------------------
+
+    def _progress(self, k: int, now: float) -> list:
+        """One machine-readable record per sample at most every PROGRESS_PERIOD, and at the end."""
+        if now - self._last_progress < PROGRESS_PERIOD and k != self.config.steps:
+            return []
+        self._last_progress = now
+        return [Progress({"progress": k, "steps": self.config.steps, "disagreement": self.disagreement[-1],
+                          "lyapunov": self.lyapunov[-1]})]
+
+    def _abort(self, now: float, reason: str) -> list:
+        return [Log("error", reason)] + self._finish(now, Phase.ABORTED, reason)
+
+    def _finish(self, now: float, phase: Phase, reason: str) -> list:
+        self.phase = phase
+        self.report = self._build_report(now, reason)
+        return [self.status(Level.OK if phase == Phase.FINISHED else Level.ERROR, reason), Ended(self.report)]
+
+    def _build_report(self, now: float, reason: str) -> dict:
+        wall = now - self._started_wall if self._started_wall is not None else 0.0
+        v = np.array(self.lyapunov)
+        lost = [i for event in self.events if event["event"] == "agent lost" for i in event["agents"]]
+        # V is over the team: compare only samples after the team last changed
+        after_last_change = v[max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0]):]
+        return {
+            "outcome": self.phase.value, "reason": reason, "samples": self.completed, "steps": self.config.steps,
+            "final_disagreement": self.disagreement[-1] if self.disagreement else None,
+            "lyapunov_decreased_every_sample": bool(np.all(np.diff(after_last_change) < 0)) if v.size > 1 else None,
+            "wall_time_s": wall, "samples_per_second": self.completed / wall if wall > 0 else None,
+            "K": self.gain.tolist(), "T": self.transform.tolist(), "seed": self.config.seed,
+            "certified_rate": self.certificate.certified_rate, "config": self.config.parameters(),
+            "on_agent_loss": self.on_agent_loss, "lost_agents": lost, "team": np.flatnonzero(self.active).tolist(),
+            "events": self.events, "dropped_messages": dict(self.dropped), "agent_drops": dict(self.agent_reports),
+            "paced": self.paced, "version": __version__,
+        }
+
+    # --- the trajectories -------------------------------------------------------------------
+
+    @property
+    def position(self) -> np.ndarray:
+        """(steps + 1, agents, dimensions), m; NaN where no state came."""
+        return self.state[..., 0]
+
+    @property
+    def velocity(self) -> np.ndarray | None:
+        return self.state[..., 1] if self.layout.states > 1 else None
+
+    def trajectories(self) -> dict[str, np.ndarray]:
+        """The simulator's trajectory schema (``simulate``'s for the double integrator,
+        ``simulate_linear``'s with ``state`` for other models), one run, the samples completed.
+
+        A dropped agent's states after it left are NaN; disagreement and V are over the team.
+        """
+        completed = self.completed
+        intervals = max(completed - 1, 0)
+        velocity = self.velocity
+        result = SimulationResult(
+            h=seconds(self.schedule.h_ns[:intervals])[None], disagreement=np.array(self.disagreement)[None],
+            lyapunov=np.array(self.lyapunov)[None], topology_index=self.schedule.topology_index[None, :intervals],
+            weights=self.schedule.weights[None], position=self.position[None, :completed],
+            velocity=None if velocity is None else velocity[None, :completed],
+            state=None if self.config.double_integrator else self.state[None, :completed])
+        return result.trajectories()
+
+
+_CERTIFICATES: dict[bytes, object] = {}
+
+
+def _certificate(law, transform, region):
+    """Theorem 2's check of the law's gain (a pure function of its arguments, kept per process:
+    a process that runs many supervisors, the tests' harness, computes it once)."""
+    key = b"".join(np.ascontiguousarray(m, dtype=float).tobytes() for m in (law.a, law.b, law.gain, transform)) \
+        + repr(region).encode()
+    if key not in _CERTIFICATES:
+        _CERTIFICATES[key] = certify(law.gain, transform, region, law.a, law.b)
+    return _CERTIFICATES[key]
+
+
+def _count(text) -> int:
+    """A count reported by an agent, 0 if it is not one."""
+    return int(text) if isinstance(text, str) and text.isdigit() and len(text) < 10 else 0
