@@ -96,31 +96,19 @@ def test_an_impostor_node_named_like_an_agent_is_detected():
 
 
 def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stays_nameless():
-    from types import SimpleNamespace
+    from sample_consensus.lockstep.supervisor import UNNAMED_CHECKS, UNNAMED_NODE, SupervisorMachine
 
-    import rclpy
-
-    from sample_consensus.supervisor import UNNAMED_CHECKS, UNNAMED_NODE, SupervisorNode
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        supervisor = SupervisorNode(context=context, parameter_overrides=protocol.experiment_overrides(from_mapping(CONFIG)))
-        named = [SimpleNamespace(node_name=f"agent_{i}") for i in range(5)]
-        graph = {"/" + protocol.STATES_TOPIC: named + [SimpleNamespace(node_name=UNNAMED_NODE)]}
-        supervisor.get_publishers_info_by_topic = lambda topic: graph.get(topic, [])
-        for _ in range(UNNAMED_CHECKS - 1):
-            supervisor._check_foreign_publishers()
-        assert supervisor.events == []                       # discovery may still bring its name
-        graph["/" + protocol.STATES_TOPIC] = named           # it did: nothing to report
-        supervisor._check_foreign_publishers()
-        graph["/" + protocol.STATES_TOPIC] = named + [SimpleNamespace(node_name=UNNAMED_NODE)]
-        for _ in range(UNNAMED_CHECKS):
-            supervisor._check_foreign_publishers()
-        assert [e["node"] for e in supervisor.events] == [UNNAMED_NODE]  # nameless for good: foreign
-        supervisor.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
+    supervisor = SupervisorMachine(from_mapping(CONFIG))
+    supervisor.phase = supervisor.phase.RUNNING
+    topic = "/" + protocol.STATES_TOPIC
+    named = [f"agent_{i}" for i in range(5)]
+    for _ in range(UNNAMED_CHECKS - 1):
+        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]})
+    assert supervisor.events == []                       # discovery may still bring its name
+    supervisor.on_heartbeat({topic: named})              # it did: nothing to report
+    for _ in range(UNNAMED_CHECKS):
+        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]})
+    assert [e["node"] for e in supervisor.events] == [UNNAMED_NODE]  # nameless for good: foreign
 
 
 class TopologyInjector(Node):

@@ -45,8 +45,8 @@ def test_two_agents_exchange_one_sample():
     h = schedule.h_ns[0] * 1e-9
     for i, j in ((0, 1), (1, 0)):
         u = w * (gain[0] * (p[j, 0] - p[i, 0]) + gain[1] * (v[j, 0] - v[i, 0]))
-        assert supervisor.position[1, i, 0] == pytest.approx(p[i, 0] + h * v[i, 0] + h * h / 2 * u, rel=1e-12)
-        assert supervisor.velocity[1, i, 0] == pytest.approx(v[i, 0] + h * u, rel=1e-12)
+        assert supervisor.machine.position[1, i, 0] == pytest.approx(p[i, 0] + h * v[i, 0] + h * h / 2 * u, rel=1e-12)
+        assert supervisor.machine.velocity[1, i, 0] == pytest.approx(v[i, 0] + h * u, rel=1e-12)
 
 
 def test_five_agents_match_the_reference_simulator():
@@ -74,7 +74,7 @@ def test_run_ends_early_below_the_tolerance():
     report = supervisor.report
     assert report["outcome"] == "finished" and report["samples"] < 5001
     assert report["final_disagreement"] < 1e-2
-    assert supervisor.disagreement[-2] >= 1e-2  # and not one sample later than needed
+    assert supervisor.machine.disagreement[-2] >= 1e-2  # and not one sample later than needed
 
 
 # --- message order: an agent's callbacks driven directly, in every order ----------------------
@@ -91,11 +91,13 @@ def context():
 
 @pytest.mark.parametrize("seed", range(16))
 def test_agent_result_does_not_depend_on_message_order(context, seed):
-    """Samples, topologies and neighbour states of 4 samples, switching every sample, shuffled.
+    """Samples, topologies and neighbour states of 4 samples, switching every sample, fed to an
+    agent process's callbacks as ROS messages in a random order that causality allows.
 
-    Only the samples keep their order (one reliable publisher: DDS keeps it); topologies and
-    states arrive in any order relative to them and to each other. Six agents: their random
-    topologies are not complete, so a neighbour at sample k may be none at k + 1.
+    Each stream keeps its order (one reliable writer: DDS keeps it); across streams any order,
+    except that nothing of sample k exists before the agent has published t_{k-1} (the
+    supervisor waits for it). Six agents: their random topologies are not complete, so a
+    neighbour at sample k may be none at k + 1. (test_lockstep.py tries every such order.)
     """
     config = from_mapping(dict(agents=6, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=6.0,
                                switch_every=1, steps=3, seed=seed))
@@ -103,25 +105,24 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     position, velocity = expected.position[0], expected.velocity[0]
     schedule = draw_schedule(config)
     stamps = [int(s) for s in schedule.stamps_ns]
-    samples = [protocol.sample_message(k, stamps[k], min(k, 2)) for k in range(4)]
-    others = [protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k) for k in range(3)]
     layout = StateLayout(1, 2, 1)
-    others += [protocol.state_message(j, stamps[k], np.stack([position[k, j], velocity[k, j]], -1), np.zeros((1, 1)),
-                                      layout) for k in range(4) for j in range(1, 6)]
-    rng = random.Random(seed)
-    rng.shuffle(others)
-    slots = set(rng.sample(range(len(samples) + len(others)), len(samples)))
-    queue_s, queue_o = iter(samples), iter(others)
-    order = [next(queue_s) if slot in slots else next(queue_o) for slot in range(len(samples) + len(others))]
+    streams = [[(k, protocol.sample_message(k, stamps[k], min(k, 2))) for k in range(4)],
+               [(k, protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k))
+                for k in range(3)]]
+    streams += [[(k, protocol.state_message(j, stamps[k], np.stack([position[k, j], velocity[k, j]], -1),
+                                            np.zeros((1, 1)), layout)) for k in range(4)] for j in range(1, 6)]
 
     host, (agent,) = host_agents([0], context, protocol.experiment_overrides(config))
     published = []
     agent.state_publisher.publish = published.append
     handlers = {"UInt64MultiArray": host._on_sample, "Image": host._on_topology,
                 "JointState": lambda msg: host._on_state(serialize_message(msg))}  # states are taken raw
+    rng = random.Random(seed)
     try:
-        for msg in order:
-            handlers[type(msg).__name__](msg)
+        while any(streams):
+            ready = [s for s in streams if s and (s[0][0] == 0 or len(published) >= s[0][0])]
+            stream = rng.choice(ready)
+            handlers[type(stream[0][1]).__name__](stream.pop(0)[1])
         assert [protocol.nanoseconds(m.header.stamp) for m in published] == stamps
         np.testing.assert_allclose([m.position[0] for m in published], position[:, 0, 0], rtol=1e-12)
         np.testing.assert_allclose([m.velocity[0] for m in published], velocity[:, 0, 0], rtol=1e-12)

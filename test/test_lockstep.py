@@ -1,0 +1,354 @@
+"""The lockstep machines under adversarial schedules: message orders, duplicates, hostile senders,
+crashes, freezes. The reference is the same law stepped in order with the topologies the
+supervisor issued (``lockstep_harness.reference_states``), itself checked against ``simulate``.
+"""
+
+import random
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from lockstep_harness import (SUPERVISOR, Network, assert_inputs_match_reference, discover_all,
+                              reference_states)
+from sample_consensus.controller import agent_law
+from sample_consensus.topology import laplacian
+from sample_consensus.config import from_mapping
+from sample_consensus.design import controller
+from sample_consensus.lockstep import HEARTBEAT_PERIOD, RUN_STATUS_PERIOD, Level
+from sample_consensus.simulate import simulate
+
+TIMEOUT = 1.0
+
+
+def team(agents=5, steps=12, switch_every=1, seed=7, dimensions=2):
+    return from_mapping(dict(agents=agents, dimensions=dimensions, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                             switch_every=switch_every, steps=steps, seed=seed))
+
+
+def network(config, groups=None, policy="abort", latency=0.1, **agent_options):
+    groups = groups or [[i] for i in range(config.agents)]
+    net = Network(config, groups, latency=latency,
+                  supervisor_options=dict(agent_timeout=TIMEOUT, on_agent_loss=policy),
+                  agent_options=agent_options)
+    discover_all(net)
+    return net
+
+
+def seeded(seed):
+    rng = random.Random(seed)
+    return lambda n: rng.randrange(n)
+
+
+def partitions(agents):
+    """Agent processes: the ids in order, cut into groups of 1 to 3."""
+    return st.lists(st.integers(1, 3), min_size=agents, max_size=agents).map(
+        lambda sizes: _cut(list(range(agents)), sizes))
+
+
+def _cut(ids, sizes):
+    groups = []
+    while ids:
+        groups.append(ids[:sizes[len(groups)]])
+        ids = ids[len(groups[-1]):]
+    return groups
+
+
+class Adversary:
+    """hypothesis chooses the first ``budget`` steps (shrinkable), a seeded generator the rest."""
+
+    def __init__(self, data, budget=400):
+        self.data, self.budget = data, budget
+        self.rng = random.Random(data.draw(st.integers(0, 2 ** 32 - 1), label="seed"))
+
+    def __call__(self, n):
+        if self.budget > 0:
+            self.budget -= 1
+            return self.data.draw(st.integers(0, n - 1))
+        return self.rng.randrange(n)
+
+
+def test_the_in_order_reference_is_the_simulator():
+    config = team(steps=30)
+    net = network(config)
+    record = net.run(net.in_order)
+    assert record.ended["outcome"] == "finished"
+    gain, transform = controller(config.region)
+    expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+    states = reference_states(config, record)
+    position = np.array([states[k][..., 0] for k in range(config.steps + 1)])
+    velocity = np.array([states[k][..., 1] for k in range(config.steps + 1)])
+    # the simulator's batched Laplacian product rounds differently in the last bit
+    np.testing.assert_allclose(position, expected.position[0], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(velocity, expected.velocity[0], rtol=1e-13, atol=1e-15)
+    assert_inputs_match_reference(config, record)
+
+
+@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=st.data(), agents=st.integers(2, 8), switch_every=st.integers(1, 3), seed=st.integers(0, 50))
+def test_any_message_order_gives_the_reference_inputs_and_finishes(data, agents, switch_every, seed):
+    """Properties: inputs bit for bit; no deadlock (the run finishes); no loss, no refused message."""
+    config = team(agents, steps=8, switch_every=switch_every, seed=seed, dimensions=1)
+    net = network(config, data.draw(partitions(agents), label="processes"))
+    record = net.run(Adversary(data))
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [] and record.ended["dropped_messages"] == {}
+    assert all(not machine.dropped for host in net.hosts for machine in host.agents)
+    assert_inputs_match_reference(config, record)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=st.data(), agents=st.integers(2, 6), seed=st.integers(0, 50))
+def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, seed):
+    config = team(agents, steps=4, seed=seed, dimensions=1)
+    net = Network(config, [[i] for i in range(agents)], supervisor_options=dict(agent_timeout=TIMEOUT))
+    order = data.draw(st.permutations(range(agents)))
+    for host in order:
+        for _ in range(data.draw(st.integers(0, 30))):
+            net.step(seeded(host))
+        assert not net.record.samples       # one host still unmatched: no sample 0
+        net.discovered.add(host)
+    record = net.run(Adversary(data, budget=100))
+    assert record.ended["outcome"] == "finished"
+    assert_inputs_match_reference(config, record)
+
+
+def replay(net, data):
+    """The adversary may replay any message sent so far, as a hostile writer of its own."""
+    sent = [m for queue in net.channels.values() for m in queue]
+    if sent:
+        message = sent[data.draw(st.integers(0, len(sent) - 1))]
+        net.hostile_seq += 1
+        net.send(("hostile", net.hostile_seq), message.kind, message.payload)
+
+
+def forge(net, data, config):
+    """A message the protocol can refute: a state at an instant that is no sample, at a sample
+    far ahead of the lockstep (read while it still is) or long past; a topology outside the
+    region. (A forged state of the very instant a reader needs, read before the genuine one,
+    cannot be told from it without authentication: the README says so.)"""
+    stamps = [int(s) for s in net.supervisor.stamps_ns]
+    agent = data.draw(st.integers(0, config.agents - 1))
+    k = max(net.supervisor.k, 0)
+    kind = data.draw(st.sampled_from(["not a sample", "ahead", "past", "topology"]))
+    values = [float(v) for v in data.draw(st.lists(st.floats(-1e3, 1e3), min_size=config.dimensions * 2,
+                                                   max_size=config.dimensions * 2))]
+    if kind == "not a sample":
+        net.inject_state(agent, stamps[min(k, len(stamps) - 1)] + data.draw(st.integers(1, 10 ** 6)), values)
+    elif kind == "ahead" and k + 3 < len(stamps):
+        net.inject_state(agent, stamps[data.draw(st.integers(k + 3, len(stamps) - 1))], values, at_once=True)
+    elif kind == "past" and k > 6:
+        net.inject_state(agent, stamps[data.draw(st.integers(0, k - 6))], values)
+    elif kind == "topology":
+        ring = np.roll(np.eye(config.agents), 1, axis=1)
+        net.inject_topology(net.supervisor.topology_id + data.draw(st.integers(0, 3)), 50.0 * (ring + ring.T))
+
+
+@settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
+def test_duplicates_and_hostile_messages_never_change_an_input(data, agents, seed):
+    config = team(agents, steps=12, switch_every=2, seed=seed)
+    net = network(config, data.draw(partitions(agents), label="processes"))
+    adversary = Adversary(data, budget=300)
+    for _ in range(data.draw(st.integers(1, 40), label="attacks")):
+        for _ in range(data.draw(st.integers(0, 40))):
+            if net.supervisor.done:
+                break
+            net.step(adversary)
+        (replay if data.draw(st.booleans()) else lambda n, d: forge(n, d, config))(net, data)
+    record = net.run(adversary)
+    assert record.ended["outcome"] == "finished" and record.ended["lost_agents"] == []
+    assert_inputs_match_reference(config, record)
+
+
+# --- exhaustive: every delivery order at each agent of a team of three ------------------------
+
+def machine_state(machine):
+    return (machine.last_stamp_ns, tuple(machine.pending_samples), machine.current, machine.taken,
+            tuple(sorted(machine.rows)), tuple((s, tuple(sorted(v))) for s, v in sorted(machine.neighbour_states.items())),
+            machine.state.tobytes(), machine.held_input.tobytes(), machine.finished, tuple(sorted(machine.dropped)))
+
+
+@pytest.mark.parametrize("agent", range(3))
+def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
+    """Exhaustive, one agent process at a time. As long as the others are correct, what a process
+    receives is fixed: the samples, the topologies (a switch at every sample), each neighbour's
+    states and the echo of its own, each stream in order. Every interleaving is tried that
+    causality allows (a message of sample k exists only once this agent has published t_{k-1}:
+    the supervisor waits for it), every output is checked as it is made, and every order must end
+    with u_k held for every k. By induction over samples, a team of correct processes is then
+    correct in every order. Paths that reach the same positions and machine state are merged.
+    """
+    import copy
+
+    from sample_consensus.lockstep import HoldInput, PublishState
+    from sample_consensus.lockstep.agent import HostMachine
+
+    config = team(3, steps=3, switch_every=1, seed=3, dimensions=1)
+    law, _ = agent_law(config)
+    net = network(config)
+    record = net.run(net.in_order)
+    states = reference_states(config, record)
+    sample_of = {s.stamp_ns: s.k for s in record.samples}
+    issued_for = {s.k: s.topology_id for s in record.samples}
+    streams = [[("sample", (s.k, s.stamp_ns, s.topology_id), s.k) for s in record.samples],
+               [("topology", (i, record.topologies[i]), i) for i in sorted(record.topologies)]]
+    for j in range(3):
+        streams.append([("state", (j, p.stamp_ns, p.state.ravel().tolist()), sample_of[p.stamp_ns])
+                        for p in record.states if p.agent_id == j])
+
+    def check(actions, published):
+        for action in actions:
+            if isinstance(action, PublishState):
+                k = sample_of[action.stamp_ns]
+                assert np.array_equal(action.state, states[k][agent])
+                published.add(k)
+            elif isinstance(action, HoldInput):
+                rows = laplacian(record.topologies[action.topology_id])
+                assert action.topology_id == issued_for[action.k]
+                expected = law.input(rows[agent:agent + 1], states[action.k])[0]
+                assert np.array_equal(action.held_input, expected)
+        return published
+
+    start = HostMachine(config, [agent])
+    start.agents[0].started = True
+    stack = [((0,) * len(streams), start, frozenset())]
+    seen, leaves = set(), 0
+    while stack:
+        positions, host, published = stack.pop()
+        machine = host.agents[0]
+        if all(p == len(stream) for p, stream in zip(positions, streams)):
+            assert machine.taken is not None and machine.taken[0] == config.steps and not machine.dropped
+            leaves += 1
+            continue
+        for index, stream in enumerate(streams):
+            if positions[index] == len(stream):
+                continue
+            kind, payload, k = stream[positions[index]]
+            if kind == "state" and payload[0] == agent and k not in published:
+                continue      # its own echo: not before it published it
+            if kind != "topology" and k > 0 and (k - 1) not in published:
+                continue      # not sent yet: the supervisor still waits for this agent's t_{k-1}
+            branch = copy.deepcopy(host)
+            if kind == "sample":
+                actions = branch.each("on_sample", *payload)
+            elif kind == "topology":
+                actions = branch.on_topology(*payload)
+            else:
+                actions = branch.each("on_state", *payload)
+            now_published = frozenset(check(actions, set(published)))
+            moved = positions[:index] + (positions[index] + 1,) + positions[index + 1:]
+            mark = (moved, machine_state(branch.agents[0]), now_published)
+            if mark not in seen:
+                seen.add(mark)
+                stack.append((moved, branch, now_published))
+    assert leaves >= 1 and len(seen) > 300, len(seen)   # the search really branched
+
+
+# --- stalls, crashes, a supervisor that dies -------------------------------------------------
+
+def freeze(endpoint, start, duration, first_tick=False):
+    """``endpoint`` stops at ``start`` for ``duration`` s; at resume, optionally a tick of it
+    before anything queued for it is read (what the EventsExecutor may do)."""
+    def stop(net):
+        net.frozen.add(endpoint)
+
+    def resume(net):
+        net.frozen.discard(endpoint)
+        if first_tick:
+            net.tick(endpoint)
+    return [(start, stop), (start + duration, resume)]
+
+
+@pytest.mark.parametrize("awake_clock", [True, False], ids=["awake clock", "wall clock (before the fix)"])
+def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatch):
+    """The CI failure: the judge stalls (2.5 s here), resumes and judges before reading its queue.
+
+    On the wall clock every agent looks silent for the whole stall: healthy agents are lost (the
+    fixed bug, kept here to show that the schedule reproduces it). On the awake clock the stall
+    is the supervisor's own, and nobody is lost.
+    """
+    if not awake_clock:
+        monkeypatch.setattr("sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"),))
+    config = team(6, steps=400)
+    net = network(config, policy="drop", supervisor_timeout=5.0)
+    record = net.run(seeded(1), faults=freeze(SUPERVISOR, 1.0, 2.5, first_tick=True))
+    if awake_clock:
+        assert record.ended["outcome"] == "finished" and record.ended["lost_agents"] == []
+        assert_inputs_match_reference(config, record)
+    else:
+        assert record.ended["lost_agents"] != []
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_an_agent_frozen_shorter_than_the_timeout_is_not_lost(seed):
+    config = team(5, steps=300)
+    frozen = seed % 5
+    margin = HEARTBEAT_PERIOD + 0.1 + 0.05    # its last heartbeat, the latency, a tick
+    net = network(config)
+    record = net.run(seeded(seed), faults=freeze(frozen, 1.0 + seed * 0.1, TIMEOUT - margin))
+    assert record.ended["outcome"] == "finished" and record.ended["lost_agents"] == []
+    assert_inputs_match_reference(config, record)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(seed):
+    """Lost, the team goes on without it; on resume it learns it was dropped and says nothing
+    that could end the run (no 'supervisor silent' error)."""
+    config = team(5, steps=300)
+    frozen = seed % 5
+    net = network(config, policy="drop", supervisor_timeout=2.0)
+    record = net.run(seeded(seed), faults=freeze(frozen, 1.0, 3.0))
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [frozen]
+    machine = net.hosts[frozen].agents[0]
+    assert machine.finished and machine.failure is None
+    assert not [r for name, r in record.reports if name == f"agent_{frozen}" and r.level == Level.ERROR]
+    assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
+def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, agents, seed):
+    """Crash at any event (a prefix of what it sent arrives); drop policy: the others finish with
+    the rebuilt topology, bit for bit; loss declared within timeout + one heartbeat period."""
+    config = team(agents, steps=60, switch_every=3, seed=seed)
+    groups = [[i] for i in range(agents)]
+    net = network(config, groups, policy="drop", supervisor_timeout=5.0)
+    adversary = Adversary(data, budget=200)
+    victim = data.draw(st.integers(0, agents - 1), label="victim")
+    net.run(net.in_order, until=lambda: net.record.samples)      # the run has started
+    for _ in range(data.draw(st.integers(0, 600), label="crash after")):
+        if net.supervisor.done:
+            break
+        net.step(adversary)
+    if net.supervisor.done:
+        return
+    crashed_at = net.now
+    net.crash(victim, lambda n: data.draw(st.integers(0, n - 1)))
+    record = net.run(adversary)
+    if victim in record.lost_at:
+        assert record.lost_at[victim] - crashed_at <= TIMEOUT + HEARTBEAT_PERIOD + 0.1
+    else:      # it had sent all it had to: the run could finish without it
+        assert record.ended["samples"] == config.steps + 1 or record.ended["outcome"] == "aborted"
+    if record.ended["outcome"] == "finished":
+        assert set(record.ended["lost_agents"]) <= {victim}
+        assert_inputs_match_reference(config, record, alive=[i for i in range(agents) if i != victim])
+    else:       # too few agents or no topology left inside the region: an honest abort
+        assert "fewer than two" in record.ended["reason"] or "no balanced topology" in record.ended["reason"]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_dead_supervisor_leaves_every_agent_holding_zero(seed):
+    config = team(4, steps=500)
+    timeout = 2.0
+    net = network(config, supervisor_timeout=timeout)
+    died = []
+    record = net.run(seeded(seed), faults=[(1.0, lambda n: (n.crash(SUPERVISOR, lambda m: 0), died.append(n.now)))])
+    assert record.ended is None
+    for host in net.hosts:
+        for machine in host.agents:
+            assert machine.finished and "supervisor silent" in machine.failure
+            assert not machine.held_input.any()
+    assert net.now - died[0] <= timeout + RUN_STATUS_PERIOD + 0.1   # the last one gave up by then
