@@ -22,7 +22,7 @@ import yaml
 
 from .config import ExperimentConfig
 from .errors import InputError
-from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, SUPERVISOR_START_TIMEOUT, SUPERVISOR_TIMEOUT
+from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT, SUPERVISOR_TIMEOUT
 
 
 @dataclass
@@ -151,6 +151,21 @@ def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
     return sorted(p for p in candidates if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use))
 
 
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs (not this one) whose command line contains ``text``: every child of a run names its
+    params file, so a run's folder finds all of its processes."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if text in cmdline:
+                found.append(int(entry.name))
+    return found
+
+
 def remove_stale_shared_memory() -> int:
     removed = 0
     for path in stale_shared_memory():
@@ -172,8 +187,36 @@ def _read_progress(stream, callback) -> None:
             callback(record)
 
 
+#: Starts a run makes: one whose processes did not all discover each other within the start
+#: timeout (Fast DDS, rarely) is started once more, and the summary says so.
+START_ATTEMPTS = 2
+
+
 def run(config: ExperimentConfig, options: RunOptions) -> dict:
-    """Run the distributed experiment; returns the summary. Raises RuntimeError on failure."""
+    """Run the distributed experiment; returns the summary. Raises RuntimeError on failure.
+
+    A start that fails because discovery did not complete is retried (START_ATTEMPTS in all),
+    with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons.
+    """
+    failed_starts = []
+    for attempt in range(1, START_ATTEMPTS + 1):
+        summary, failure = _run_once(config, options)
+        reason = str(summary.get("reason", ""))
+        never_started = summary.get("outcome") == "aborted" and summary.get("samples") == 0 and NOT_READY in reason
+        if not never_started or attempt == START_ATTEMPTS:
+            break
+        failed_starts.append(reason)
+        print(f"sample-consensus: the start failed ({reason}); starting every process again", file=sys.stderr)
+    summary["launcher"]["start_attempts"] = attempt
+    summary["launcher"]["failed_starts"] = failed_starts
+    (options.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if failure is not None:
+        raise RuntimeError(failure)
+    return summary
+
+
+def _run_once(config: ExperimentConfig, options: RunOptions) -> tuple[dict, str | None]:
+    """One start of every process, to the end; (summary, failure or None)."""
     out = options.out
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -234,10 +277,7 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
         "discovery_range": options.discovery_range, "total_wall_time_s": time.monotonic() - started,
         "killed": killed, "left_running": leftover,
     }
-    summary_path.write_text(json.dumps(summary, indent=2))
-    if failure is not None:
-        raise RuntimeError(failure)
-    return summary
+    return summary, failure
 
 
 def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,

@@ -4,21 +4,8 @@ import os
 import signal
 import subprocess
 import time
-from pathlib import Path
 
-
-def processes_mentioning(text: str) -> list[int]:
-    """PIDs whose command line contains ``text`` (each child's names the run's params file)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                continue
-            if text in cmdline and int(entry.name) != os.getpid():
-                found.append(int(entry.name))
-    return found
+from sample_consensus.launch import processes_mentioning  # noqa: F401 (the tests' import)
 
 
 def end(process: subprocess.Popen, marker: str, interrupt: bool = True) -> None:

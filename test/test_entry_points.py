@@ -25,7 +25,6 @@ def spawn(argv, cwd, env=None):
     return subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-@pytest.mark.flaky(reruns=1)  # once in about ten suite runs one process was never discovered (see below)
 def test_supervisor_and_agents_started_by_hand_complete_a_run(tmp_path):
     """As a user would: one terminal per node, the installed config found through the ament index,
     Fast DDS's default discovery. Start timeouts below the test's own, so a process that is never

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
@@ -35,6 +36,22 @@ def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+
+
+def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp_path):
+    """Agent 4 never comes (this host does not run it): every start fails; the launcher starts
+    everything once more, then fails with both reasons in the summary, nothing left running."""
+    config = from_mapping(dict(agents=5, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=3, steps=20, seed=21))
+    options = RunOptions(out=tmp_path, start_timeout=2.0, agent_ids=[0, 1, 2, 3])
+    with pytest.raises(RuntimeError, match="supervisor exited with 1"):
+        run(config, options)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["outcome"] == "aborted" and "never heard: agent_4;" in summary["reason"]
+    assert summary["launcher"]["start_attempts"] == 2
+    (first,) = summary["launcher"]["failed_starts"]
+    assert "never heard: agent_4;" in first and "not matched with every process: agent_0" in first
+    assert processes_mentioning(str(tmp_path)) == []
 
 
 def test_ctrl_c_ends_every_child(tmp_path):

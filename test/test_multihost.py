@@ -60,7 +60,6 @@ def nothing_left_running(tmp_path):
         os.kill(pid, signal.SIGKILL)
 
 
-@pytest.mark.flaky(reruns=1)  # failed once in a full-suite run, passed alone and in 3 further runs; cause not found
 def test_three_hosts_reproduce_the_reference_simulator(tmp_path):
     with routed_hosts(3, f"sc{os.getpid() % 10000}") as hosts:
         results = finish(start_hosts(hosts, tmp_path, 120), timeout=180)

@@ -44,6 +44,9 @@ STATES_TOPIC = "consensus/states"
 AGENT_STATUS_TOPIC = "consensus/agent_status"
 RUN_STATUS_TOPIC = "consensus/run_status"
 
+#: How the supervisor's reason for a start that discovery never completed begins.
+NOT_READY = "not every agent was ready"
+
 #: Agent status messages (``consensus/agent_status``) the supervisor acts on.
 READY = "ready"
 ALIVE = "alive"
