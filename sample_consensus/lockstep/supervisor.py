@@ -26,7 +26,7 @@ from ..schedule import draw_schedule
 from ..simulate import SimulationResult, state_disagreement, state_lyapunov
 from ..state_layout import StateLayout
 from ..topology import nonzero_spectrum, random_topologies, validate_topology
-from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, READY, SAMPLE_TOPIC, STATES_TOPIC,
+from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, SAMPLE_TOPIC, STATES_TOPIC,
                SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log, Phase,
                Progress, PublishRunStatus, PublishSample, PublishTopology, RunStatus, agent_index,
                agent_name)
@@ -74,6 +74,7 @@ class SupervisorMachine:
         self.lyapunov: list[float] = []
         self.completed = 0
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
+        self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
@@ -122,8 +123,11 @@ class SupervisorMachine:
                 return self._start(now)
             if self.clock.awake > self.start_timeout:
                 missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
-                return self._abort(now, f"not every agent was ready within {self.start_timeout:.0f} s; "
-                                        f"missing: {', '.join(missing[:10])}")
+                silent = [name for name in missing if name not in self.heard_names]
+                matching = [name for name in missing if name in self.heard_names]
+                return self._abort(now, f"{NOT_READY} within {self.start_timeout:.0f} s; never heard: "
+                                        f"{', '.join(silent[:10]) or 'none'}; heard but not matched with "
+                                        f"every process: {', '.join(matching[:10]) or 'none'}")
             return []
         if self.phase == Phase.RUNNING:
             return (self._maybe_publish_next(now) if self.paced else []) + self._check_for_lost_agents(now)
@@ -138,6 +142,8 @@ class SupervisorMachine:
 
     def on_agent_status(self, name: str, message: str, level: Level, values: dict[str, str], now: float) -> list:
         self._heard(name)
+        if self.phase == Phase.WAITING and len(self.heard_names) < self.config.agents + len(self.observers) + 64:
+            self.heard_names.add(name[:100])
         if message == ALIVE:   # a process's heartbeat, for all its agents
             for agent in filter(None, values.get("agents", "").split(",")[:self.config.agents]):
                 self._heard(agent_name(int(agent)) if agent.isdigit() and len(agent) < 10 else "")
@@ -268,7 +274,7 @@ class SupervisorMachine:
             return []
         names = ", ".join(agent_name(i) for i in lost)
         self.events.append({"sample": k, "event": "agent lost", "agents": lost, "policy": self.on_agent_loss,
-                            "waited_s": round(waited, 3)})
+                            "waited_s": round(waited, 3), "at": now})
         if self.on_agent_loss == "abort":
             return self._abort(now, f"lost {names} at sample {k}: no state within {self.agent_timeout:.1f} s")
         self.active[lost] = False

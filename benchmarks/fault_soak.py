@@ -1,0 +1,167 @@
+"""Many distributed runs in drop mode, each with one agent process killed or frozen at random.
+
+    python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 1.0] [--seed 0]
+
+Each run: 6 agents in 6 processes, paced at 1 % of real time, recorded. At a random moment one
+random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGCONTed. Printed:
+- false drops: agents lost that were never touched, or frozen for less than the timeout minus
+  one heartbeat period and the tick (must be 0);
+- detection latency of killed agents (kill to "agent lost"), p50 and p99, against the timeout
+  (the bound is the timeout plus one heartbeat period);
+- whether every surviving agent followed the law at every sample: from the bag, its recorded
+  held input (``effort``) is u_k of a topology the supervisor issued for k (or a re-issue of k+1
+  after a loss) computed from the recorded states of t_k, and its next state is the exact step.
+"""
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from sample_consensus.analysis import iter_messages
+from sample_consensus.config import load_config
+from sample_consensus.controller import agent_law
+from sample_consensus.dynamics import seconds
+from sample_consensus.launch import processes_mentioning
+from sample_consensus.lockstep import HEARTBEAT_PERIOD
+from sample_consensus.topology import laplacian
+
+AGENTS = 6
+
+
+def write_config(folder: Path, steps: int, seed: int) -> Path:
+    path = folder / "team.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "agents": AGENTS, "dimensions": 1, "hmax": 1.0, "lambda_min": 0.5, "lambda_max": 8.0,
+        "switch_every": 10, "steps": steps, "seed": seed}}}))
+    return path
+
+
+def wait_for_start(log: Path, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
+            return
+        time.sleep(0.05)
+    raise RuntimeError("the run did not start")
+
+
+def follows_the_law(bag: Path, config, team: list[int]) -> bool:
+    """Every step of every agent of ``team``, from the bag, against the law (see the docstring)."""
+    law, _ = agent_law(config)
+    issued, topologies, states = {}, {}, {}
+    for topic, _, msg in iter_messages(bag):
+        if topic.endswith("/sample"):
+            k, stamp, topology = (int(v) for v in msg.data)
+            issued.setdefault(k, (stamp, []))[1].append(topology)
+        elif topic.endswith("/topology"):
+            topologies[int(msg.header.frame_id.rsplit("/", 1)[1])] = np.frombuffer(
+                bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
+        elif topic.endswith("/states"):
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            states[stamp, int(msg.header.frame_id.rsplit("_", 1)[1])] = (np.array([msg.position, msg.velocity]).T,
+                                                                          np.array(msg.effort)[:, None])
+    for k in range(len(issued) - 1):
+        stamp, ids = issued[k]
+        following, _ = issued[k + 1]
+        allowed = [ids[-1], *issued.get(k + 1, (0, []))[1][1:]]
+        team_now = np.zeros((AGENTS, config.dimensions, 2))
+        for j in range(AGENTS):
+            if (stamp, j) in states:
+                team_now[j] = states[stamp, j][0]
+        for i in team:
+            if (following, i) not in states:
+                return False
+            x_next, u = states[following, i]
+            if not np.array_equal(law.step(states[stamp, i][0], u, seconds(following - stamp)), x_next):
+                return False
+            if not any(np.array_equal(law.input(laplacian(topologies[t])[i:i + 1], team_now)[0], u) for t in allowed):
+                return False
+    return True
+
+
+def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
+    out, bag = folder / f"run{run}", folder / f"run{run}.bag"
+    config_path = write_config(folder, args.steps, args.seed + run)
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config_path), "--out", str(out), "--paced",
+         "--time-scale", "0.01", "--on-agent-loss", "drop", "--agent-timeout", str(args.agent_timeout),
+         "--record", str(bag)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    victim, kill = rng.randrange(AGENTS), rng.random() < 0.5
+    freeze = 0.0 if kill else rng.uniform(0.2, 2.5)
+    try:
+        wait_for_start(out / "logs" / "supervisor.log")
+        time.sleep(rng.uniform(0.5, 4.0))
+        pids = [p for p in processes_mentioning(f"--ids {victim} ") if str(out) in _cmdline(p)]
+        if not pids:
+            raise RuntimeError(f"run {run} ended before its fault: give it more --steps")
+        pid = pids[0]
+        faulted_at = time.monotonic()
+        if kill:
+            os.kill(pid, signal.SIGKILL)
+        else:
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(freeze)
+            os.kill(pid, signal.SIGCONT)
+        launcher.communicate(timeout=180)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        for pid in processes_mentioning(str(folder)):
+            os.kill(pid, signal.SIGKILL)
+    summary = json.loads((out / "summary.json").read_text())
+    lost = {i: event["at"] for event in summary["events"] if event["event"] == "agent lost" for i in event["agents"]}
+    must_stay = args.agent_timeout - HEARTBEAT_PERIOD - 0.05
+    false = [i for i in lost if i != victim or (not kill and freeze < must_stay)]
+    config = load_config(config_path)
+    return {"kill": kill, "freeze_s": round(freeze, 2), "victim": victim, "outcome": summary["outcome"],
+            "lost": sorted(lost), "false_drops": false,
+            "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
+            "law_followed": follows_the_law(bag, config, summary["team"])}
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=12)
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--agent-timeout", type=float, default=1.0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    results = []
+    with tempfile.TemporaryDirectory(prefix="fault_soak_") as folder:
+        for run in range(args.runs):
+            result = soak(run, args, Path(folder), rng)
+            results.append(result)
+            print(json.dumps(result), flush=True)
+    latencies = [r["latency_s"] for r in results if r["latency_s"] is not None]
+    print(f"\n{len(results)} runs ({sum(r['kill'] for r in results)} kills, "
+          f"{sum(not r['kill'] for r in results)} freezes), agent timeout {args.agent_timeout} s")
+    print(f"false drops: {sum(len(r['false_drops']) for r in results)}")
+    print(f"finished: {sum(r['outcome'] == 'finished' for r in results)} of {len(results)}")
+    if latencies:
+        print(f"detection latency of killed agents: p50 {np.percentile(latencies, 50):.3f} s, "
+              f"p99 {np.percentile(latencies, 99):.3f} s, max {max(latencies):.3f} s "
+              f"(timeout {args.agent_timeout} s + heartbeat {HEARTBEAT_PERIOD} s = "
+              f"{args.agent_timeout + HEARTBEAT_PERIOD} s)")
+    print(f"every surviving agent followed the law at every sample: {all(r['law_followed'] for r in results)}")
+
+
+if __name__ == "__main__":
+    main()
