@@ -68,8 +68,8 @@ def follows_the_law(bag: Path, config, team: list[int]) -> bool:
                 bytes(msg.data), dtype="<f8").reshape(msg.height, msg.width)
         elif topic.endswith("/states"):
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            states[stamp, int(msg.header.frame_id.rsplit("_", 1)[1])] = (np.array([msg.position, msg.velocity]).T,
-                                                                          np.array(msg.effort)[:, None])
+            state = np.array([msg.position, msg.velocity]).T      # (dimensions, 2)
+            states[stamp, int(msg.header.frame_id.rsplit("_", 1)[1])] = (state, np.array(msg.effort)[:, None])
     for k in range(len(issued) - 1):
         stamp, ids = issued[k]
         following, _ = issued[k + 1]
