@@ -120,9 +120,10 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
 
 def ceiling(agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None) -> float:
     """Rounds per second of the bare message pattern with ``agents`` worker processes."""
-    from sample_consensus.launch import RunOptions, child_environment, choose_domain_id
+    from sample_consensus.launch import RunOptions, child_environment, reserve_domain_id
 
-    env = child_environment(RunOptions(out=None), choose_domain_id())
+    domain_id, lock = reserve_domain_id()
+    env = child_environment(RunOptions(out=None), domain_id)
     argv = [sys.executable, os.path.abspath(__file__), "--rounds", str(rounds), "--agents", str(agents),
             *([] if raw else ["--converted"]), *([] if density is None else ["--neighbours", str(density)])]
     workers = [subprocess.Popen([*argv, "--role", "worker", "--index", str(i)], env=env,
@@ -145,6 +146,7 @@ def ceiling(agents: int, rounds: int = 1500, raw: bool = True, density: float | 
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait(timeout=10)
+        lock.close()
 
 
 def main() -> int:

@@ -7,12 +7,14 @@ after a grace period). A child failing ends the run; the launcher exits nonzero.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import random
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -45,7 +47,7 @@ class RunOptions:
     agents_per_process: int = 1
     paced: bool = False
     time_scale: float = 1.0
-    domain_id: int | None = None         # None: a random domain of the run's own
+    domain_id: int | None = None         # None: a domain of the run's own (reserve_domain_id)
     discovery_range: str = "LOCALHOST"
     start_timeout: float = SUPERVISOR_START_TIMEOUT
     progress: object = None              # callable(dict) for each progress line
@@ -60,9 +62,28 @@ class RunOptions:
     extra_env: dict = field(default_factory=dict)
 
 
-def choose_domain_id() -> int:
-    """A domain of the run's own (1..100: valid for Fast DDS's default port mapping)."""
-    return random.SystemRandom().randint(1, 100)
+#: One lock file per ROS domain id: whoever holds the lock has the domain to itself on this host.
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "sample_consensus_domains"
+
+
+def reserve_domain_id():
+    """(id, lock): a ROS domain id of 1..100 (valid for Fast DDS's default port mapping) that no
+    other run or test session of this package on this host holds, and the open lock file that
+    holds it until it is closed or the process ends (the kernel releases it even after SIGKILL).
+
+    A random id alone collided between runs started in parallel, which then read each other's
+    messages (a recorder once recorded another run's samples).
+    """
+    DOMAIN_LOCKS.mkdir(parents=True, exist_ok=True)
+    for candidate in random.SystemRandom().sample(range(1, 101), 100):
+        lock = open(DOMAIN_LOCKS / f"{candidate}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return candidate, lock
+    raise InputError(f"every ROS domain id 1..100 is held by another run on this host (locks in {DOMAIN_LOCKS})")
 
 
 def discovery_profile(transport: str = "default") -> Path:
@@ -199,14 +220,19 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons.
     """
     failed_starts = []
-    for attempt in range(1, START_ATTEMPTS + 1):
-        summary, failure = _run_once(config, options)
-        reason = str(summary.get("reason", ""))
-        never_started = summary.get("outcome") == "aborted" and summary.get("samples") == 0 and NOT_READY in reason
-        if not never_started or attempt == START_ATTEMPTS:
-            break
-        failed_starts.append(reason)
-        print(f"sample-consensus: the start failed ({reason}); starting every process again", file=sys.stderr)
+    domain_id, lock = (options.domain_id, None) if options.domain_id is not None else reserve_domain_id()
+    try:
+        for attempt in range(1, START_ATTEMPTS + 1):
+            summary, failure = _run_once(config, options, domain_id)
+            reason = str(summary.get("reason", ""))
+            never_started = summary.get("outcome") == "aborted" and summary.get("samples") == 0 and NOT_READY in reason
+            if not never_started or attempt == START_ATTEMPTS:
+                break
+            failed_starts.append(reason)
+            print(f"sample-consensus: the start failed ({reason}); starting every process again", file=sys.stderr)
+    finally:
+        if lock is not None:
+            lock.close()
     summary["launcher"]["start_attempts"] = attempt
     summary["launcher"]["failed_starts"] = failed_starts
     (options.out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -215,7 +241,7 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     return summary
 
 
-def _run_once(config: ExperimentConfig, options: RunOptions) -> tuple[dict, str | None]:
+def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> tuple[dict, str | None]:
     """One start of every process, to the end; (summary, failure or None)."""
     out = options.out
     logs = out / "logs"
@@ -224,7 +250,6 @@ def _run_once(config: ExperimentConfig, options: RunOptions) -> tuple[dict, str 
         (out / stale).unlink(missing_ok=True)
     params = out / "params.yaml"
     write_params(config, params)
-    domain_id = options.domain_id if options.domain_id is not None else choose_domain_id()
     env = child_environment(options, domain_id)
     python = [sys.executable, "-m"]
     ros_args = ["--ros-args", "--params-file", str(params)]

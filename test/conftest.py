@@ -1,10 +1,14 @@
-"""Shared fixtures. ROS isolation (own domain, localhost only) is set before any rclpy import."""
+"""Shared fixtures. ROS isolation (a domain of the session's own, localhost only) is set before
+any rclpy import: the session holds the lock of its domain id, so no other test session or run of
+this package on the host uses it meanwhile (a random id alone collided between parallel runs)."""
 
 import os
-import random
 from pathlib import Path
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+from sample_consensus.launch import reserve_domain_id
+
+SESSION_DOMAIN_ID, _SESSION_DOMAIN_LOCK = reserve_domain_id()   # held until the session ends
+os.environ["ROS_DOMAIN_ID"] = str(SESSION_DOMAIN_ID)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402

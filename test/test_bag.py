@@ -225,8 +225,12 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
     try:
         deadline = time.monotonic() + 60
         rows = {}
-        while time.monotonic() < deadline and rows.get("/consensus/states", [0, 0, "0"])[2] != "6":
-            listing = io.StringIO()  # the agents start within seconds; list again until all six publish
+        def discovered():
+            return rows.get("/consensus/states", [0, 0, "0"])[2] == "6" and \
+                rows.get("/consensus/sample", [0, 0, "0"])[2] == "1"
+
+        while time.monotonic() < deadline and not discovered():
+            listing = io.StringIO()  # the nodes start within seconds; list until all seven are discovered
             assert list_topics(3.0, listing) == 0 or time.monotonic() < deadline
             rows = {line.split()[0]: line.split() for line in listing.getvalue().splitlines()[1:]}
         assert rows["/consensus/states"][1] == "sensor_msgs/msg/JointState"
