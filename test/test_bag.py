@@ -225,6 +225,7 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
     try:
         deadline = time.monotonic() + 60
         rows = {}
+
         def discovered():
             return rows.get("/consensus/states", [0, 0, "0"])[2] == "6" and \
                 rows.get("/consensus/sample", [0, 0, "0"])[2] == "1"
