@@ -32,7 +32,11 @@ RECENT_INSTANTS = 4
 
 
 class AgentMachine:
-    """Agent ``agent_id``: its state, its held input and the sampled law; events in, actions out."""
+    """Agent ``agent_id``: its state, its held input and the sampled law; events in, actions out.
+
+    ``state`` and ``held_input`` are replaced, never changed in place, so the arrays an action
+    carries stay what they were when it was made (no copy on the hot path).
+    """
 
     def __init__(self, config, agent_id: int, *, now: float = 0.0, start_timeout: float = AGENT_START_TIMEOUT,
                  supervisor_timeout: float = SUPERVISOR_TIMEOUT, sample_of: dict[int, int] | None = None):
@@ -80,7 +84,7 @@ class AgentMachine:
     def _fail(self, reason: str) -> list:
         self.failure = reason
         self.finished = True
-        self.held_input[:] = 0.0
+        self.held_input = np.zeros_like(self.held_input)
         return [self.report(reason, Level.ERROR)]
 
     # --- events -----------------------------------------------------------------------------
@@ -114,7 +118,7 @@ class AgentMachine:
             self.started = True   # from now on a silent supervisor is noticed, first sample or not
         if phase in (Phase.FINISHED, Phase.ABORTED) and not self.finished:
             self.finished = True
-            self.held_input[:] = 0.0
+            self.held_input = np.zeros_like(self.held_input)
             return [self.report("finished")]
         return []
 
@@ -194,7 +198,7 @@ class AgentMachine:
         self.last_stamp_ns = stamp_ns
         for old in [s for s in self.neighbour_states if s < stamp_ns]:
             del self.neighbour_states[old]
-        actions.append(PublishState(self.agent_id, stamp_ns, self.state.copy(), self.held_input.copy()))
+        actions.append(PublishState(self.agent_id, stamp_ns, self.state, self.held_input))
         self.neighbour_states.setdefault(stamp_ns, {})[self.agent_id] = self.state.ravel().tolist()
         self.current = (k, stamp_ns, topology_id)
         return actions
@@ -240,7 +244,7 @@ class AgentMachine:
             row, neighbours = self.rows[topology_id]
             if not row.any():
                 self.finished = True
-                self.held_input[:] = 0.0
+                self.held_input = np.zeros_like(self.held_input)
                 self.neighbour_states.clear()
                 self.pending_samples.clear()
                 return actions + [self.report("dropped from the team", sample=k)]
@@ -254,7 +258,7 @@ class AgentMachine:
             for j in neighbours:
                 team[j] = states[j]
             self.held_input = self.law.input(row, team.reshape(-1, *self.state.shape))[0]
-            actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input.copy()))
+            actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input))
             self.taken, self.current = self.current, None
             for old in [t for t in self.rows if t < topology_id]:
                 del self.rows[old]
