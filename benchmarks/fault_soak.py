@@ -123,8 +123,10 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
     must_stay = args.agent_timeout - HEARTBEAT_PERIOD - 0.05
     false = [i for i in lost if i != victim or (not kill and freeze < must_stay)]
     config = load_config(config_path)
+    losses = [{key: event[key] for key in ("sample", "agents", "waited_s")} | {"after_fault_s": event["at"] - faulted_at}
+              for event in summary["events"] if event["event"] == "agent lost"]
     return {"kill": kill, "freeze_s": round(freeze, 2), "victim": victim, "outcome": summary["outcome"],
-            "lost": sorted(lost), "false_drops": false,
+            "lost": sorted(lost), "false_drops": false, "losses": losses,
             "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
             "law_followed": follows_the_law(bag, config, summary["team"])}
 

@@ -161,14 +161,16 @@ def _launch(tmp_path, config, *extra):
     return process, out
 
 
-def _pid_of(marker, timeout=60):
+def _pid_of(marker, run, timeout=60):
+    """The PID of the process of this test's ``run`` folder whose command line has ``marker``:
+    never one of another run on the host (a kill test once killed a parallel run's agent)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        pids = processes_mentioning(marker)
+        pids = [pid for pid in processes_mentioning(marker) if pid in processes_mentioning(str(run))]
         if pids:
             return pids[0]
         time.sleep(0.05)
-    raise AssertionError(f"no process with {marker!r} started")
+    raise AssertionError(f"no process of {run} with {marker!r} started")
 
 
 def _wait_until_running(out, timeout=60):
@@ -188,7 +190,7 @@ def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
     launcher, out = _launch(tmp_path, config, "--agent-timeout", "1.0")
     try:
         _wait_until_running(out)
-        os.kill(_pid_of("--ids 2 "), signal.SIGKILL)
+        os.kill(_pid_of("--ids 2 ", tmp_path), signal.SIGKILL)
         killed_at = time.monotonic()
         _, stderr = launcher.communicate(timeout=60)
         assert launcher.returncode == 1
@@ -208,7 +210,7 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
     launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "1.0")
     try:
         _wait_until_running(out)
-        os.kill(_pid_of("--ids 4 "), signal.SIGKILL)
+        os.kill(_pid_of("--ids 4 ", tmp_path), signal.SIGKILL)
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
