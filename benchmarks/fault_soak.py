@@ -31,7 +31,7 @@ from sample_consensus.analysis import iter_messages
 from sample_consensus.config import load_config
 from sample_consensus.controller import agent_law
 from sample_consensus.dynamics import seconds
-from sample_consensus.launch import processes_mentioning
+from sample_consensus.launch import processes_mentioning, wait_until_started
 from sample_consensus.lockstep import HEARTBEAT_PERIOD
 from sample_consensus.topology import laplacian
 
@@ -44,15 +44,6 @@ def write_config(folder: Path, steps: int, seed: int) -> Path:
         "agents": AGENTS, "dimensions": 1, "hmax": 1.0, "lambda_min": 0.5, "lambda_max": 8.0,
         "switch_every": 10, "steps": steps, "seed": seed}}}))
     return path
-
-
-def wait_for_start(log: Path, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
-            return
-        time.sleep(0.05)
-    raise RuntimeError("the run did not start")
 
 
 def follows_the_law(bag: Path, config, team: list[int]) -> bool:
@@ -99,7 +90,7 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
     victim, kill = rng.randrange(AGENTS), rng.random() < 0.5
     freeze = 0.0 if kill else rng.uniform(0.2, 2.5)
     try:
-        wait_for_start(out / "logs" / "supervisor.log")
+        wait_until_started(out)
         time.sleep(rng.uniform(0.5, 4.0))
         pids = [p for p in processes_mentioning(f"--ids {victim} ") if str(out) in _cmdline(p)]
         if not pids:

@@ -172,6 +172,18 @@ def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
     return sorted(p for p in candidates if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use))
 
 
+def wait_until_started(out: Path, timeout: float = 60.0) -> None:
+    """Until the supervisor of the run writing into ``out`` has started sample 0 (its log says
+    so); TimeoutError after ``timeout`` s. For tests and benchmarks that act on a running team."""
+    log = out / "logs" / "supervisor.log"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
+            return
+        time.sleep(0.05)
+    raise TimeoutError(f"the run in {out} did not start within {timeout:.0f} s")
+
+
 def processes_mentioning(text: str) -> list[int]:
     """PIDs (not this one) whose command line contains ``text``: every child of a run names its
     params file, so a run's folder finds all of its processes."""

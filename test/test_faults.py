@@ -17,7 +17,7 @@ from std_msgs.msg import UInt64MultiArray
 from sample_consensus import protocol
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
-from sample_consensus.launch import run_in_process
+from sample_consensus.launch import run_in_process, wait_until_started
 from sample_consensus.simulate import simulate
 from processes import end, processes_mentioning
 
@@ -174,15 +174,9 @@ def _pid_of(marker, run, timeout=60):
 
 
 def _wait_until_running(out, timeout=60):
-    """Until the supervisor has started sample 0 (it logs that), and a second more."""
-    log = out / "logs" / "supervisor.log"
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
-            time.sleep(1.0)
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"the run did not start within {timeout} s")
+    """Until the supervisor has started sample 0, and a second more."""
+    wait_until_started(out, timeout)
+    time.sleep(1.0)
 
 
 def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):

@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +19,7 @@ from conftest import CONFIG_DIR
 from processes import finish, processes_mentioning
 from sample_consensus.config import load_config
 from sample_consensus.design import controller
+from sample_consensus.launch import wait_until_started
 from sample_consensus.netns import cut_link, in_namespace, namespaces_supported, routed_hosts
 from sample_consensus.simulate import simulate
 
@@ -40,16 +40,6 @@ def start_hosts(hosts, tmp_path, steps, *extra):
         processes.append(subprocess.Popen(in_namespace(namespace, argv), stdout=subprocess.PIPE,
                                           stderr=subprocess.PIPE, text=True))
     return processes
-
-
-def wait_until_running(out: Path, timeout=60):
-    log = out / "logs" / "supervisor.log"
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
-            return
-        time.sleep(0.05)
-    raise AssertionError("the run did not start")
 
 
 @pytest.fixture(autouse=True)
@@ -82,7 +72,7 @@ def test_a_cut_link_is_detected_and_handled_by_the_policy(tmp_path, policy):
         processes = start_hosts(hosts, tmp_path, 700, "--paced", "--time-scale", "0.01",
                                 "--on-agent-loss", policy, "--agent-timeout", "1.0")
         try:
-            wait_until_running(tmp_path / "host0")
+            wait_until_started(tmp_path / "host0")
             time.sleep(1.0)
             cut_link(prefix, 2)  # host 2 (agents 4 and 5) loses its link, both ways
             cut_at = time.monotonic()
