@@ -154,7 +154,8 @@ def _wait_for_messages(bag, count, timeout=60):
 
 def test_sigint_midway_leaves_a_valid_bag(tmp_path):
     out, bag = tmp_path / "out", tmp_path / "bag"
-    launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag)
+    # 20,000 samples (10 min paced): the signal comes midway however slowly a loaded machine runs
+    launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag, "--steps", "20000")
     try:
         # about 7 messages a sample and 32 heartbeats a second: 500 messages hold some 50 samples
         _wait_for_messages(bag, 500)
