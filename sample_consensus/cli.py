@@ -509,7 +509,10 @@ def _interrupt(signum, frame):
 def main(argv=None) -> int:
     import signal
 
-    signal.signal(signal.SIGTERM, _interrupt)  # a terminated launcher still ends its children
+    # A terminated or interrupted launcher still ends its children; SIGINT is set too because a
+    # background job of a non-interactive shell inherits it ignored (Ctrl-C by PID did nothing).
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
