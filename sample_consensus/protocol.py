@@ -253,8 +253,8 @@ def run_status_message(name: str, status: RunStatus, level: Level) -> Diagnostic
 
 
 def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
-    """The run status payload, or InputError: one decoder for the agents' tools, the recorder,
-    the bag analysis and ``watch``."""
+    """The run status payload, or InputError (``RunStatus.decode``, which the recorder and
+    ``watch`` use through this and the ROS-free bag analysis directly)."""
     return RunStatus.decode(msg.message, status_values(msg))
 
 
