@@ -70,6 +70,7 @@ class Network:
         self.seq: dict[tuple, int] = {}
         self.dead: set = set()                   # endpoints: SUPERVISOR or a host index
         self.frozen: set = set()
+        self.deaf: set = set()                   # endpoints that tick but read nothing
         self.discovered: set = set()             # hosts whose readers have matched
         self.record = Record()
         self.hostile_seq = 0
@@ -168,7 +169,7 @@ class Network:
         return endpoint not in self.dead and endpoint not in self.frozen
 
     def deliverable(self) -> list:
-        return sorted((key for key in self.channels if self.awake(key[1])), key=repr)
+        return sorted((key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf), key=repr)
 
     def overdue(self) -> list:
         """Messages that must be delivered before time may pass (their reader is awake)."""

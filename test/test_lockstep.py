@@ -265,12 +265,13 @@ def freeze(endpoint, start, duration, first_tick=False):
 def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatch):
     """The CI failure: the judge stalls (2.5 s here), resumes and judges before reading its queue.
 
-    On the wall clock every agent looks silent for the whole stall: healthy agents are lost (the
-    fixed bug, kept here to show that the schedule reproduces it). On the awake clock the stall
-    is the supervisor's own, and nobody is lost.
+    On the wall clock (and without the deafness guard) every agent looks silent for the whole
+    stall: healthy agents are lost (the fixed bug, kept here to show that the schedule reproduces
+    it). On the awake clock the stall is the supervisor's own, and nobody is lost.
     """
-    if not awake_clock:
+    if not awake_clock:   # and the deafness guard, which also sees a frozen judge hear nobody
         monkeypatch.setattr("sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"),))
+        monkeypatch.setattr("sample_consensus.lockstep.supervisor.DEAF_AFTER", float("inf"))
     config = team(6, steps=400)
     net = network(config, policy="drop", supervisor_timeout=5.0)
     record = net.run(seeded(1), faults=freeze(SUPERVISOR, 1.0, 2.5, first_tick=True))
@@ -279,6 +280,25 @@ def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatc
         assert_inputs_match_reference(config, record)
     else:
         assert record.ended["lost_agents"] != []
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_supervisor_that_reads_nothing_for_a_while_loses_only_the_dead_agent(seed):
+    """Seen in CI after a SIGKILL: the supervisor ticks on but reads nothing for over the timeout,
+    so every agent looks silent, and every agent was lost ("fewer than two agents left"). Hearing
+    nobody is the judge's own deafness: only the agent that really died is lost."""
+    config = team(6, steps=400)
+    victim = seed % 6
+    net = network(config, policy="drop", supervisor_timeout=5.0)
+
+    def crash_and_deafen(n):
+        n.crash(victim, lambda m: 0)
+        n.deaf.add(SUPERVISOR)
+
+    record = net.run(seeded(seed), faults=[(1.0, crash_and_deafen), (2.5, lambda n: n.deaf.discard(SUPERVISOR))])
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [victim]
+    assert_inputs_match_reference(config, record, alive=[i for i in range(6) if i != victim])
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -37,6 +37,9 @@ UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
 UNNAMED_CHECKS = 4
 #: s between two progress records.
 PROGRESS_PERIOD = 0.2
+#: s without hearing any agent after which the supervisor takes its own reception, not the team,
+#: for stalled (every live agent process says it is alive every HEARTBEAT_PERIOD = 0.2 s).
+DEAF_AFTER = 0.5
 #: A sample whose missing agents are still heard (blocked, not dead) aborts after this many
 #: agent timeouts.
 STALL_TIMEOUTS = 5
@@ -88,6 +91,7 @@ class SupervisorMachine:
 
         self.clock = AwakeClock(now)
         self.last_heard = np.zeros(n)                        # awake time of each agent's last message
+        self._deaf = False                                   # no agent heard for a whole timeout
         self._started_wall: float | None = None
         self._published_wall = now
         self._published_awake = 0.0
@@ -163,7 +167,7 @@ class SupervisorMachine:
     def on_state(self, index: int, stamp_ns: int, values: list, now: float) -> list:
         if self.phase != Phase.RUNNING:
             return []
-        self.last_heard[index] = self.clock.awake
+        self._heard_agent(index)
         k = self.k
         frame = agent_name(index)
         if stamp_ns != self.stamps_ns[k]:
@@ -189,7 +193,15 @@ class SupervisorMachine:
     def _heard(self, name: str) -> None:
         index = agent_index(name, self.config.agents)
         if index is not None:
-            self.last_heard[index] = self.clock.awake
+            self._heard_agent(index)
+
+    def _heard_agent(self, index: int) -> None:
+        """After hearing nobody, the first agent heard ends the supervisor's deafness: the rest of
+        what was sent meanwhile is still queued, so every agent gets a fresh timeout."""
+        if self._deaf:
+            self._deaf = False
+            self.last_heard[self.active] = self.clock.awake
+        self.last_heard[index] = self.clock.awake
 
     def _everyone_matched(self, expected: set[str], sample_readers: int, topology_readers: int,
                           state_writers: int) -> bool:
@@ -257,13 +269,19 @@ class SupervisorMachine:
         nothing (no state, no heartbeat) for that long is lost, whether its own state of k is in
         or not: a dying process may leave a neighbour blocked on a state it never delivered to
         it. One that is still heard is blocked on a lost neighbour; it goes on once the lost
-        one is dropped (the re-issued sample's topology routes around it)."""
+        one is dropped (the re-issued sample's topology routes around it). While the supervisor
+        hears no agent at all it judges nobody: its reception, not the whole team, has stalled."""
         k = self.k
         if k < 0 or self._complete(k):
             return []
         awake = self.clock.awake
         waited = awake - self._published_awake
-        if waited <= self.agent_timeout:
+        if awake - self.last_heard[self.active].max() > DEAF_AFTER:
+            self._deaf = True   # hearing nobody is the judge's own deafness, not everyone's silence
+            if waited > STALL_TIMEOUTS * self.agent_timeout:
+                return self._abort(now, f"sample {k} stalled: no agent heard for {waited:.1f} s")
+            return []
+        if waited <= self.agent_timeout or self._deaf:
             return []
         missing = self.active & np.isnan(self.state[k, :, 0, 0])
         lost = [int(i) for i in np.flatnonzero(self.active & (awake - self.last_heard > self.agent_timeout))]
