@@ -85,14 +85,14 @@ def test_hostile_states_are_dropped_and_change_nothing():
     assert any("malformed state=" in text for text in reports.values())
     assert any("stamp not a sample=" in text for text in reports.values())
     events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
-    assert any(e["node"] == "intruder" and e["topic"] == "/consensus/states" for e in events)
+    assert any(e["node"] == "/intruder" and e["topic"] == "/consensus/states" for e in events)
 
 
 def test_an_impostor_node_named_like_an_agent_is_detected():
     config = from_mapping(CONFIG)
     supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")])
     events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
-    assert any(e["node"] == "agent_3" and e["publishers"] == 2 for e in events)
+    assert any(e["node"] == "/agent_3" and e["publishers"] == 2 for e in events)
 
 
 def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stays_nameless():
@@ -100,8 +100,8 @@ def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stay
 
     supervisor = SupervisorMachine(from_mapping(CONFIG))
     supervisor.phase = supervisor.phase.RUNNING
-    topic = "/" + protocol.STATES_TOPIC
-    named = [f"agent_{i}" for i in range(5)]
+    topic = protocol.STATES_TOPIC
+    named = [f"/agent_{i}" for i in range(5)]
     for _ in range(UNNAMED_CHECKS - 1):
         supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]})
     assert supervisor.events == []                       # discovery may still bring its name
@@ -132,7 +132,7 @@ def test_a_foreign_topology_outside_the_region_is_refused_by_every_agent():
     assert {f"agent_{i}" for i in range(config.agents)} <= set(drops)
     assert all("refused topology=" in text for text in drops.values())
     events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
-    assert any(e["node"] == "injector" and e["topic"] == "/consensus/topology" for e in events)
+    assert any(e["node"] == "/injector" and e["topic"] == "/consensus/topology" for e in events)
 
 
 def test_two_runs_are_bit_identical():
@@ -223,19 +223,32 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
         end(launcher, str(tmp_path))
 
 
+def _first_line(stream, timeout: float) -> str:
+    """The first line a child writes, or AssertionError after ``timeout`` s."""
+    import selectors
+
+    with selectors.DefaultSelector() as selector:
+        selector.register(stream, selectors.EVENT_READ)
+        assert selector.select(timeout), f"nothing written within {timeout} s"
+    return stream.readline()
+
+
 def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
+    """Killed once the run has started (its first progress line): before sample 0 an agent waits
+    for its start timeout instead (a fixed 6 s sleep was before sample 0 on a loaded machine)."""
     config = _write_config(tmp_path, 3000)
     out = tmp_path / "manual"
     env = {**os.environ}
     ros = ["--ros-args", "--params-file", str(config)]
     supervisor = subprocess.Popen([sys.executable, "-m", "sample_consensus.supervisor", *ros, "-p", "paced:=true",
                                    "-p", "time_scale:=0.01", "-p", f"out_dir:={out}"], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     agents = [subprocess.Popen([sys.executable, "-m", "sample_consensus.agent", "--ids", str(i), *ros,
                                 "-p", "supervisor_timeout:=2.0"], env=env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(6)]
     try:
-        time.sleep(6.0)  # discovery and a few seconds of running
+        assert '"progress": 0' in _first_line(supervisor.stdout, timeout=60)
+        time.sleep(1.0)  # a second of running
         assert all(a.poll() is None for a in agents), "agents ended before the supervisor was killed"
         supervisor.kill()
         killed_at = time.monotonic()
