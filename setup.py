@@ -13,6 +13,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        # `ros2 run` and launch_ros look for executables in lib/<package>/: setup.cfg puts the
+        # console scripts there for colcon, but a wheel (pip install) only into bin/
+        ("lib/" + package_name, glob("scripts/*")),
     ],
     install_requires=["setuptools", "numpy", "scipy", "matplotlib", "PyYAML", "tqdm", "mcap", "mcap-ros2-support",
                       "rosbags", "cvxpy", "clarabel"],

@@ -23,15 +23,28 @@ from .errors import InputError
 from .lockstep import (AGENT_START_TIMEOUT, RUNNING, SUPERVISOR_TIMEOUT, Drop, Level, Phase,
                        PublishState, Report)
 from .lockstep.agent import HostMachine
-from .spin import node_main
+from .spin import node_arguments, node_main
+
+
+def own_name(name: str) -> list[str]:
+    """Arguments naming one node ``name`` whatever the process's ``__node`` remap says: a node's
+    own remap wins over the process's, and one name cannot name several nodes of a process."""
+    return ["--ros-args", "-r", f"__node:={name}"]
 
 
 class AgentNode(Node):
-    """Agent ``agent_id``'s node: its parameters and publishers; its machine is ``machine``."""
+    """Agent ``agent_id``'s node: its parameters and publishers; its machine is ``machine``.
 
-    def __init__(self, agent_id: int, *, context=None, parameter_overrides=()):
+    Its identity on the team's topics is ``agent_<id>`` whatever the node is called: alone in its
+    process it takes the process's ``__node`` name (``ros2 run ... name:=``) and namespace; among
+    several (``shared``) it keeps ``agent_<id>`` and takes the namespace only.
+    """
+
+    def __init__(self, agent_id: int, *, context=None, parameter_overrides=(), shared: bool = False):
         overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
-        super().__init__(protocol.agent_name(agent_id), context=context, parameter_overrides=overrides)
+        name = protocol.agent_name(agent_id)
+        super().__init__(name, context=context, parameter_overrides=overrides,
+                         cli_args=own_name(name) if shared else None)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
@@ -63,7 +76,8 @@ class AgentNode(Node):
             self.state_publisher.publish(protocol.state_message(
                 self.agent_id, action.stamp_ns, action.state, action.held_input, self.machine.layout))
         elif isinstance(action, Report):
-            self.status_publisher.publish(protocol.report_message(self.get_name(), action))
+            self.status_publisher.publish(protocol.report_message(
+                self.machine.name, action, self.get_fully_qualified_name()))
             if action.level == Level.ERROR:
                 self.get_logger().error(action.message)
             elif action.message.startswith("dropped from the team"):
@@ -86,10 +100,10 @@ class AgentHost(Node):
     """
 
     def __init__(self, agents: list[AgentNode], *, context=None):
-        super().__init__(f"agent_host_{agents[0].agent_id}", context=context)
         self.agents = {agent.agent_id: agent for agent in agents}
         self.config = agents[0].config
         self.machine = HostMachine(self.config, list(self.agents), now=time.monotonic(), **agents[0].options)
+        super().__init__(self.machine.name, context=context, cli_args=own_name(self.machine.name))
         for agent, machine in zip(agents, self.machine.agents):
             agent.machine = machine
         self.layout = self.machine.agents[0].layout
@@ -113,7 +127,8 @@ class AgentHost(Node):
     def _apply(self, actions) -> None:
         for action in actions:
             if action.agent_id is None:   # the process's own heartbeat
-                self.status_publisher.publish(protocol.report_message(self.get_name(), action))
+                self.status_publisher.publish(protocol.report_message(
+                    self.machine.name, action, self.get_fully_qualified_name()))
             else:
                 self.agents[action.agent_id].apply(action)
 
@@ -163,7 +178,8 @@ class AgentHost(Node):
 
 def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:
     """The agent nodes of ``ids`` and the host that feeds them, in one context."""
-    agents = [AgentNode(agent_id, context=context, parameter_overrides=parameter_overrides) for agent_id in ids]
+    agents = [AgentNode(agent_id, context=context, parameter_overrides=parameter_overrides, shared=len(ids) > 1)
+              for agent_id in ids]
     return AgentHost(agents, context=context), agents
 
 
@@ -182,14 +198,10 @@ def _agent_id_parameter(context) -> int:
 def main(argv=None) -> int:
     """`agent --ros-args -p agent_id:=3 --params-file config/example1.yaml`; several agents in one
     process with `agent --ids 0,1,2 --ros-args --params-file ...`."""
-    import argparse
-
-    from rclpy.utilities import remove_ros_args
-
     argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog="agent", description="sample_consensus agent node(s)")
-    parser.add_argument("--ids", help="comma-separated agent ids hosted by this process")
-    args = parser.parse_args(remove_ros_args(argv)[1:])
+    args = node_arguments("agent", "sample_consensus agent node(s) of one process", argv,
+                          ("--ids", "comma-separated agent ids hosted by this process "
+                                    "(default: the parameter agent_id)"))
 
     def build(context):
         ids = parse_agent_ids(args.ids, "--ids") if args.ids else [_agent_id_parameter(context)]

@@ -327,7 +327,7 @@ def cmd_run(args) -> int:
                          time_scale=args.time_scale, domain_id=args.domain_id, discovery_range=args.discovery_range,
                          record=Path(args.record) if args.record else None, on_agent_loss=args.on_agent_loss,
                          agent_timeout=args.agent_timeout, agent_ids=agent_ids, supervisor=supervisor_here,
-                         static_peers=args.static_peers, transport=args.transport)
+                         static_peers=args.static_peers, transport=args.transport, namespace=args.namespace)
     with tqdm(total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr) as bar:
         def progress(record):
             bar.n = record["progress"]
@@ -471,6 +471,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--static-peers", metavar="ADDRESSES", help="ROS_STATIC_PEERS, ';'-separated: the other hosts")
     p.add_argument("--transport", choices=["default", "udp"], default="default",
                    help="udp: no shared memory, every message over the network (several hosts)")
+    p.add_argument("--namespace", metavar="PATTERN",
+                   help="each agent process in its own namespace, e.g. robot_{i} ({i}: its first agent)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("analyze", help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)")

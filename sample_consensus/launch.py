@@ -11,6 +11,7 @@ import fcntl
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -60,7 +61,11 @@ class RunOptions:
     static_peers: str | None = None      # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
     transport: str = "default"           # or "udp": no shared memory (hosts, network namespaces)
     extra_env: dict = field(default_factory=dict)
+    namespace: str | None = None         # pattern of each agent process's namespace, e.g. robot_{i}
+    agent_ros_args: list = field(default_factory=list)  # more --ros-args for every agent process
 
+
+NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 
 #: One lock file per ROS domain id: whoever holds the lock has the domain to itself on this host.
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "sample_consensus_domains"
@@ -106,6 +111,19 @@ def child_environment(options: RunOptions, domain_id: int) -> dict:
 def write_params(config: ExperimentConfig, path: Path) -> None:
     """The effective experiment (file plus overrides) as one parameter file for every process."""
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": config.ros_parameters()}}, sort_keys=False))
+
+
+def agent_namespace(pattern: str, first_id: int) -> str:
+    """The absolute namespace ``pattern`` gives the process whose first agent is ``first_id``
+    (``{i}`` stands for it), or InputError if it is not a valid ROS namespace."""
+    try:
+        namespace = "/" + pattern.format(i=first_id).strip("/")
+    except (KeyError, IndexError, ValueError) as error:
+        raise InputError(f"namespace: {pattern[:80]!r} is not a pattern with {{i}} only ({error})") from None
+    if not NAMESPACE.fullmatch(namespace):
+        raise InputError(f"namespace: {namespace[:80]!r} is not a ROS namespace (names of letters, digits "
+                         f"and _, not starting with a digit, separated by /)")
+    return namespace
 
 
 def agent_groups(ids: list[int], per_process: int) -> list[list[int]]:
@@ -231,6 +249,8 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     A start that fails because discovery did not complete is retried (START_ATTEMPTS in all),
     with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons.
     """
+    if options.namespace:
+        agent_namespace(options.namespace, 0)   # refused before any process starts
     failed_starts = []
     domain_id, lock = (options.domain_id, None) if options.domain_id is not None else reserve_domain_id()
     try:
@@ -292,8 +312,10 @@ def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> 
             reader.start()
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
+            placed = ["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"] if options.namespace else []
             children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
-                                          "-p", f"supervisor_timeout:={float(options.supervisor_timeout)}"],
+                                          "-p", f"supervisor_timeout:={float(options.supervisor_timeout)}",
+                                          *placed, *options.agent_ros_args],
                                    env, logs, agent_ids=ids))
         failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:

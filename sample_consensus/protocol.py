@@ -4,19 +4,19 @@ No custom messages can be built here, so every topic uses a standard type a plai
 can echo. Instants travel as whole nanoseconds, so h_k = t_{k+1} - t_k is exact on both sides.
 
 =========================  =================================  =========================  ==========
-topic                      type                               QoS                        publisher
+topic (absolute)           type                               QoS                        publisher
 =========================  =================================  =========================  ==========
-consensus/sample           std_msgs/UInt64MultiArray          reliable, volatile, 64     supervisor
+/consensus/sample          std_msgs/UInt64MultiArray          reliable, volatile, 64     supervisor
                            [k, t_k ns, topology id]
-consensus/topology         sensor_msgs/Image (64FC1, N x N)   reliable, transient, 64    supervisor
+/consensus/topology        sensor_msgs/Image (64FC1, N x N)   reliable, transient, 64    supervisor
                            stamp: t it takes effect, frame
                            topology/<id>
-consensus/states           sensor_msgs/JointState             reliable, volatile, 64     agents
+/consensus/states          sensor_msgs/JointState             reliable, volatile, 64     agents
                            stamp t_k, frame agent_<i>, one
                            joint per axis: p, v, held input
                            (other models: state_layout.py)
-consensus/agent_status     diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
-consensus/run_status       diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
+/consensus/agent_status    diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
+/consensus/run_status      diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
 =========================  =================================  =========================  ==========
 
 Why these QoS: every sample, state and topology must arrive (a lost one would stall the lockstep
@@ -223,11 +223,15 @@ def log(logger, level: str, text: str) -> None:
 
 # --- status -----------------------------------------------------------------------------------
 
-def status_message(name: str, message: str, level: bytes = DiagnosticStatus.OK, **values) -> DiagnosticStatus:
+def status_message(name: str, message: str, level: bytes = DiagnosticStatus.OK, *, node: str = "",
+                   **values) -> DiagnosticStatus:
+    """A status of ``name``, the protocol's identity of the sender (agent_3, agent_host_0, recorder),
+    published by the node whose fully qualified name is ``node``: a renamed or namespaced node
+    keeps its identity, and the supervisor learns which graph node speaks for it."""
     msg = DiagnosticStatus()
     msg.level = level
     msg.name = name
-    msg.hardware_id = name
+    msg.hardware_id = node or name
     msg.message = message
     msg.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
     return msg
@@ -243,13 +247,13 @@ def status_level(msg: DiagnosticStatus) -> Level | None:
     return Level(value) if value in iter(Level) else None
 
 
-def report_message(name: str, report: Report) -> DiagnosticStatus:
+def report_message(name: str, report: Report, node: str = "") -> DiagnosticStatus:
     """An agent's or an agent process's Report as published on the agent status topic."""
-    return status_message(name, report.message, bytes([int(report.level)]), **dict(report.values))
+    return status_message(name, report.message, bytes([int(report.level)]), node=node, **dict(report.values))
 
 
-def run_status_message(name: str, status: RunStatus, level: Level) -> DiagnosticStatus:
-    return status_message(name, status.phase.value, bytes([int(level)]), **status.values())
+def run_status_message(name: str, status: RunStatus, level: Level, node: str = "") -> DiagnosticStatus:
+    return status_message(name, status.phase.value, bytes([int(level)]), node=node, **status.values())
 
 
 def decode_run_status(msg: DiagnosticStatus) -> RunStatus:

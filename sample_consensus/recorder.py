@@ -25,7 +25,7 @@ from .bag import BagWriter, qos_dict
 from .cdr import decode_joint_state
 from .errors import InputError
 from .lockstep import Phase
-from .spin import node_main
+from .spin import node_arguments, node_main
 
 
 class RecorderNode(Node):
@@ -47,10 +47,9 @@ class RecorderNode(Node):
         self.ready = False
         self.subscriptions_by_topic = {}
         for topic, msg_type, writer_qos, reader_qos in protocol.system_topics():
-            name = "/" + topic
-            self.bag.add_topic(name, protocol.type_name(msg_type), [qos_dict(writer_qos)])
+            self.bag.add_topic(topic, protocol.type_name(msg_type), [qos_dict(writer_qos)])
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                msg_type, topic, self._writer_for(name, msg_type), reader_qos, raw=True)
+                msg_type, topic, self._writer_for(topic, msg_type), reader_qos, raw=True)
         self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
         self.flush_timer = self.create_timer(self.flush_interval, self._flush)
         self.watch_timer = self.create_timer(0.02, self._watch)
@@ -99,7 +98,8 @@ class RecorderNode(Node):
                     and subs[protocol.SAMPLE_TOPIC].get_publisher_count() >= 1
                     and subs[protocol.TOPOLOGY_TOPIC].get_publisher_count() >= 1):
                 self.ready = True
-                self.status_publisher.publish(protocol.status_message(self.get_name(), "ready", observer="true"))
+                self.status_publisher.publish(protocol.status_message(
+                    self.get_name(), "ready", node=self.get_fully_qualified_name(), observer="true"))
         if self._finished_at is not None:
             stamp = self.sample_stamps.get(self.final_sample)
             complete = stamp is not None and self.states_at.get(stamp, 0) >= (self.agents or 0)
@@ -117,11 +117,14 @@ class RecorderNode(Node):
 
 def main(argv=None) -> int:
     """`recorder --ros-args -p bag:=runs/bag1`: records until the run ends, SIGINT or SIGTERM."""
+    argv = sys.argv if argv is None else argv
+    node_arguments("recorder", "sample_consensus recorder: every team topic into a rosbag2 (MCAP)", argv)
+
     def build(context):
         node = RecorderNode(context=context)
         return [node], lambda: node.done, lambda: 0
 
-    return node_main("recorder", sys.argv if argv is None else argv, build)
+    return node_main("recorder", argv, build)
 
 
 if __name__ == "__main__":

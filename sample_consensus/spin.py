@@ -30,6 +30,22 @@ def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
         executor.shutdown()
 
 
+def node_arguments(prog: str, description: str, argv, *flags):
+    """The arguments besides --ros-args (``flags``: (name, help) pairs), so that ``--help`` says
+    how to pass parameters and an unknown argument is refused before any node starts."""
+    import argparse
+
+    from rclpy.utilities import remove_ros_args
+
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description,
+        epilog="ROS arguments follow --ros-args: -p NAME:=VALUE, --params-file FILE, "
+               "-r __ns:=/NAMESPACE, -r __node:=NAME (the config keys are the parameters)")
+    for name, text in flags:
+        parser.add_argument(name, help=text)
+    return parser.parse_args(remove_ros_args(argv)[1:])
+
+
 def node_main(prog: str, argv, build) -> int:
     """Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
 
@@ -62,3 +78,7 @@ def node_main(prog: str, argv, build) -> int:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        # Done: a signal now (ros2 launch ending a finished agent) must not turn the outcome into
+        # a death by signal, which it would once Python's finalization restores SIGINT's default.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)

@@ -22,8 +22,15 @@ from . import protocol
 from .errors import InputError
 from .lockstep import (AGENT_TIMEOUT, RUN_STATUS_PERIOD, SUPERVISOR_START_TIMEOUT, Drop, Ended, Log, Phase,
                        Progress, PublishRunStatus, PublishSample, PublishTopology)
-from .lockstep.supervisor import SupervisorMachine
-from .spin import node_main
+from .lockstep.supervisor import UNNAMED_NODE, WATCHED_TOPICS, SupervisorMachine
+from .spin import node_arguments, node_main
+
+
+def _full_name(info) -> str:
+    """A publisher's node as /namespace/name, or UNNAMED_NODE while discovery has not named it."""
+    if info.node_name == UNNAMED_NODE:
+        return UNNAMED_NODE
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 class SupervisorNode(Node):
@@ -35,7 +42,7 @@ class SupervisorNode(Node):
         paced = protocol.declare_checked(self, "paced", False, bool)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)
         self.machine = SupervisorMachine(
-            config, name=self.get_name(), now=time.monotonic(), paced=paced,
+            config, name=self.get_fully_qualified_name(), now=time.monotonic(), paced=paced,
             time_scale=protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0),
             start_timeout=protocol.declare_checked(self, "start_timeout", SUPERVISOR_START_TIMEOUT, float,
                                                    minimum=0.0),
@@ -82,7 +89,8 @@ class SupervisorNode(Node):
                 self.topology_publisher.publish(
                     protocol.topology_message(action.weights, action.stamp_ns, action.topology_id))
             elif isinstance(action, PublishRunStatus):
-                self.run_publisher.publish(protocol.run_status_message(self.get_name(), action.status, action.level))
+                self.run_publisher.publish(protocol.run_status_message(
+                    self.get_name(), action.status, action.level, self.get_fully_qualified_name()))
             elif isinstance(action, Log):
                 protocol.log(self.get_logger(), action.level, action.text)
             elif isinstance(action, Drop) and self.log_limiter.due(action.cause):
@@ -106,16 +114,15 @@ class SupervisorNode(Node):
             self._heartbeat()   # the graph as the run starts: a short run may end before a heartbeat
 
     def _heartbeat(self) -> None:
-        topics = ("/" + protocol.STATES_TOPIC, "/" + protocol.SAMPLE_TOPIC, "/" + protocol.TOPOLOGY_TOPIC)
-        publishers = {topic: [info.node_name for info in self.get_publishers_info_by_topic(topic)]
-                      for topic in topics} if not self.done else {}
+        publishers = {topic: [_full_name(info) for info in self.get_publishers_info_by_topic(topic)]
+                      for topic in WATCHED_TOPICS} if not self.done else {}
         self._apply(self.machine.on_heartbeat(publishers))
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         level = protocol.status_level(msg)
         if level is not None:
             self._apply(self.machine.on_agent_status(msg.name, msg.message, level, protocol.status_values(msg),
-                                                     time.monotonic()))
+                                                     time.monotonic(), node=msg.hardware_id))
 
     def _on_state(self, data: bytes) -> None:
         try:
@@ -142,6 +149,9 @@ def main(argv=None) -> int:
     """`supervisor --ros-args --params-file config/example1.yaml [-p paced:=true -p out_dir:=runs/x]`."""
     from rclpy.duration import Duration
 
+    argv = sys.argv if argv is None else argv
+    node_arguments("supervisor", "sample_consensus supervisor: the schedule, the barrier, the report", argv)
+
     def build(context):
         node = SupervisorNode(context=context)
 
@@ -154,7 +164,7 @@ def main(argv=None) -> int:
 
         return [node], lambda: node.done, outcome
 
-    return node_main("supervisor", sys.argv if argv is None else argv, build)
+    return node_main("supervisor", argv, build)
 
 
 if __name__ == "__main__":

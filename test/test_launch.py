@@ -13,6 +13,7 @@ import pytest
 
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
+from sample_consensus.errors import InputError
 from sample_consensus.launch import RunOptions, run, run_in_process
 from processes import processes_mentioning
 from sample_consensus.simulate import simulate
@@ -36,6 +37,33 @@ def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+
+
+def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_path):
+    """The usual multi-robot layout (robot_<i>/…) with `name:=`-style renames: the team topics are
+    absolute and an agent's identity is its agent_id, so the run is the simulator's."""
+    config = from_mapping(dict(agents=4, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=3, steps=40, seed=5))
+    options = RunOptions(out=tmp_path, start_timeout=60, namespace="robot_{i}",
+                         agent_ros_args=["-r", "__node:=consensus_agent"])
+    summary = run(config, options)
+    assert summary["outcome"] == "finished" and summary["samples"] == 41
+    assert not [e for e in summary.get("events", []) if e["event"] == "foreign publisher"]
+    distributed = np.load(tmp_path / "trajectories.npz")
+    gain, transform = controller(config.region)
+    expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+    np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    assert summary["agent_nodes"] == {f"agent_{i}": f"/robot_{i}/consensus_agent" for i in range(4)}
+
+
+def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_process(tmp_path):
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=1, steps=5, seed=1))
+    for pattern in ("robot {i}", "3robot_{i}", "robot_{j}", "robot_{i}//x"):
+        with pytest.raises(InputError, match="namespace"):
+            run(config, RunOptions(out=tmp_path / "out", namespace=pattern))
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp_path):

@@ -38,11 +38,13 @@ MAX_AWAKE_GAP = 0.25
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
 LOSS_POLICIES = ("abort", "drop")
 
-SAMPLE_TOPIC = "consensus/sample"
-TOPOLOGY_TOPIC = "consensus/topology"
-STATES_TOPIC = "consensus/states"
-AGENT_STATUS_TOPIC = "consensus/agent_status"
-RUN_STATUS_TOPIC = "consensus/run_status"
+#: The team's topics are absolute: a node pushed into a namespace (one per robot, say) still
+#: joins its team; what belongs to one robot (odometry, commands) stays relative.
+SAMPLE_TOPIC = "/consensus/sample"
+TOPOLOGY_TOPIC = "/consensus/topology"
+STATES_TOPIC = "/consensus/states"
+AGENT_STATUS_TOPIC = "/consensus/agent_status"
+RUN_STATUS_TOPIC = "/consensus/run_status"
 
 #: How the supervisor's reason for a start that discovery never completed begins.
 NOT_READY = "not every agent was ready"

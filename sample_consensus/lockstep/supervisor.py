@@ -40,6 +40,8 @@ PROGRESS_PERIOD = 0.2
 #: s without hearing any agent after which the supervisor takes its own reception, not the team,
 #: for stalled (every live agent process says it is alive every HEARTBEAT_PERIOD = 0.2 s).
 DEAF_AFTER = 0.5
+#: The topics whose publishers the supervisor checks against the team (by node's full name).
+WATCHED_TOPICS = (STATES_TOPIC, SAMPLE_TOPIC, TOPOLOGY_TOPIC)
 #: A sample whose missing agents are still heard (blocked, not dead) aborts after this many
 #: agent timeouts.
 STALL_TIMEOUTS = 5
@@ -48,7 +50,7 @@ STALL_TIMEOUTS = 5
 class SupervisorMachine:
     """One experiment: the schedule of (seed, run 0), the lockstep and the report."""
 
-    def __init__(self, config, *, name: str = "supervisor", now: float = 0.0, paced: bool = False,
+    def __init__(self, config, *, name: str = "/supervisor", now: float = 0.0, paced: bool = False,
                  time_scale: float = 1.0, start_timeout: float = SUPERVISOR_START_TIMEOUT,
                  agent_timeout: float = AGENT_TIMEOUT, on_agent_loss: str = "abort", observers=()):
         if on_agent_loss not in LOSS_POLICIES:
@@ -78,6 +80,7 @@ class SupervisorMachine:
         self.completed = 0
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
         self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
+        self.agent_nodes: dict[int, str] = {}               # agent -> the graph node it said it is
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
@@ -144,7 +147,9 @@ class SupervisorMachine:
             return []
         return [self.status()] + self._check_foreign_publishers(publishers)
 
-    def on_agent_status(self, name: str, message: str, level: Level, values: dict[str, str], now: float) -> list:
+    def on_agent_status(self, name: str, message: str, level: Level, values: dict[str, str], now: float,
+                        node: str = "") -> list:
+        """A status of ``name`` (agent_3, agent_host_0, an observer), sent by graph node ``node``."""
         self._heard(name)
         if self.phase == Phase.WAITING and len(self.heard_names) < self.config.agents + len(self.observers) + 64:
             self.heard_names.add(name[:100])
@@ -154,9 +159,11 @@ class SupervisorMachine:
             return []
         if values.get("dropped"):
             self.agent_reports[name] = values["dropped"][:1000]
+        index = agent_index(name, self.config.agents)
         if message == READY and self.phase == Phase.WAITING:
             self.ready_agents[name] = values
-        index = agent_index(name, self.config.agents)
+            if index is not None and node:
+                self.agent_nodes[index] = node[:300]
         if level == Level.ERROR and not self.done and index is not None and self.active[index]:
             return self._abort(now, f"{name} failed: {message[:200]}")
         return []
@@ -346,10 +353,9 @@ class SupervisorMachine:
         _NODE_NAME_UNKNOWN_): such an endpoint counts as foreign only once it has stayed nameless
         for UNNAMED_CHECKS checks in a row (a non-ROS writer, say), not on its first sight.
         """
-        own = {agent_name(i) for i in range(self.config.agents)}
+        own = {self.agent_nodes.get(i, "/" + agent_name(i)) for i in range(self.config.agents)}
         actions = []
-        for topic, allowed in (("/" + STATES_TOPIC, own), ("/" + SAMPLE_TOPIC, {self.name}),
-                               ("/" + TOPOLOGY_TOPIC, {self.name})):
+        for topic, allowed in zip(WATCHED_TOPICS, (own, {self.name}, {self.name})):
             per_node: dict[str, int] = {}
             for node in publishers.get(topic, []):
                 per_node[node] = per_node.get(node, 0) + 1
@@ -400,6 +406,7 @@ class SupervisorMachine:
             "on_agent_loss": self.on_agent_loss, "lost_agents": lost, "team": np.flatnonzero(self.active).tolist(),
             "events": self.events, "dropped_messages": dict(self.dropped), "agent_drops": dict(self.agent_reports),
             "paced": self.paced, "version": __version__,
+            "agent_nodes": {agent_name(i): node for i, node in sorted(self.agent_nodes.items())},
         }
 
     # --- the trajectories -------------------------------------------------------------------
