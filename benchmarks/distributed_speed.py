@@ -1,6 +1,8 @@
-"""Samples per second of the distributed system, next to the reference simulator on the same work.
+"""
+Samples per second of the distributed system, next to the reference simulator on the same work.
 
-    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000] [--only 5,10] [--namespaces]
+    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000] [--only 5,10]
+                                           [--namespaces]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, and Example 2 (N = 100, ten agents per
@@ -35,8 +37,11 @@ def simulator_rate(config) -> float:
 
 
 def in_process_rate(steps: int) -> float:
-    """The same 10-agent run with every node on one executor in this process: no inter-process
-    deliveries at all (its progress lines are swallowed)."""
+    """
+    Run the same 10 agents with every node on one executor in this process.
+
+    No inter-process deliveries at all (its progress lines are swallowed).
+    """
     import contextlib
     import io
 
@@ -48,8 +53,12 @@ def in_process_rate(steps: int) -> float:
 
 
 def across_namespaces(steps: int) -> None:
-    """Six agents over three routed network namespaces (UDP, static peers) against the same six
-    on one host, UDP and then the default transports. Needs root; skipped with the reason if not."""
+    """
+    Run six agents over three routed network namespaces (UDP, static peers).
+
+    Against the same six on one host, UDP and then the default transports. Needs root; skipped with
+    the reason if not.
+    """
     import os
     import subprocess
     import sys
@@ -61,15 +70,45 @@ def across_namespaces(steps: int) -> None:
         print(f"across namespaces: skipped ({refused})")
         return
     shares = [("--skip-agents", "2,3,4,5"), ("--only-agents", "2,3"), ("--only-agents", "4,5")]
-    base = [sys.executable, "-m", "sample_consensus.cli", "run", str(EXAMPLE_2), "--agents", "6", "--steps", str(steps)]
-    with tempfile.TemporaryDirectory() as out, routed_hosts(3, f"scb{os.getpid() % 10000}") as hosts:
+    base = [
+        sys.executable,
+        "-m",
+        "sample_consensus.cli",
+        "run",
+        str(EXAMPLE_2),
+        "--agents",
+        "6",
+        "--steps",
+        str(steps),
+    ]
+    with tempfile.TemporaryDirectory() as out, routed_hosts(
+        3, f"scb{os.getpid() % 10000}"
+    ) as hosts:
         processes = []
         for index, ((namespace, _), (flag, ids)) in enumerate(zip(hosts, shares, strict=True)):
             peers = ";".join(address for j, (_, address) in enumerate(hosts) if j != index)
-            argv = [*base, "--domain-id", "77", "--transport", "udp", "--discovery-range", "SUBNET",
-                    "--static-peers", peers, flag, ids, "--out", f"{out}/host{index}"]
-            processes.append(subprocess.Popen(in_namespace(namespace, argv), stdout=subprocess.DEVNULL,
-                                              stderr=subprocess.DEVNULL))
+            argv = [
+                *base,
+                "--domain-id",
+                "77",
+                "--transport",
+                "udp",
+                "--discovery-range",
+                "SUBNET",
+                "--static-peers",
+                peers,
+                flag,
+                ids,
+                "--out",
+                f"{out}/host{index}",
+            ]
+            processes.append(
+                subprocess.Popen(
+                    in_namespace(namespace, argv),
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
         for process in processes:
             process.wait(timeout=600)
         spread = json.loads(Path(f"{out}/host0/summary.json").read_text())["samples_per_second"]
@@ -77,9 +116,15 @@ def across_namespaces(steps: int) -> None:
     rates = {}
     for transport in ("udp", "default"):
         with tempfile.TemporaryDirectory() as out:
-            rates[transport] = run(config, RunOptions(out=Path(out), transport=transport))["samples_per_second"]
-    print(f"6 agents over 3 namespaces (UDP): {spread:.1f} samples/s; on one host: {rates['udp']:.1f} (UDP), "
-          f"{rates['default']:.1f} (shared memory); spread / one host (UDP): {spread / rates['udp']:.2f}")
+            rates[transport] = run(config, RunOptions(out=Path(out), transport=transport))[
+                "samples_per_second"
+            ]
+    print(
+        f"6 agents over 3 namespaces (UDP): {spread:.1f} samples/s; on one host: "
+        f"{rates['udp']:.1f} (UDP), "
+        f"{rates['default']:.1f} (shared memory); spread / one host (UDP): "
+        f"{spread / rates['udp']:.2f}"
+    )
 
 
 def main():
@@ -87,14 +132,26 @@ def main():
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--example2-steps", type=int, default=1000)
     parser.add_argument("--only", help="comma-separated subset of 5,10,20,100")
-    parser.add_argument("--namespaces", action="store_true", help="also time 6 agents over 3 network namespaces (root)")
+    parser.add_argument(
+        "--namespaces",
+        action="store_true",
+        help="also time 6 agents over 3 network namespaces (root)",
+    )
     args = parser.parse_args()
-    cases = [(5, 1, args.steps), (10, 1, args.steps), (20, 1, args.steps), (100, 10, args.example2_steps)]
+    cases = [
+        (5, 1, args.steps),
+        (10, 1, args.steps),
+        (20, 1, args.steps),
+        (100, 10, args.example2_steps),
+    ]
     if args.only:
         keep = {int(v) for v in args.only.split(",")}
         cases = [case for case in cases if case[0] in keep]
-    print(f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'total s':>8} {'simulator /s':>12} {'ratio':>6} "
-          f"{'ceiling /s':>10} {'of ceiling':>10}")
+    print(
+        f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'total s':>8} "
+        f"{'simulator /s':>12} {'ratio':>6} "
+        f"{'ceiling /s':>10} {'of ceiling':>10}"
+    )
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
         with tempfile.TemporaryDirectory() as out:
@@ -103,13 +160,23 @@ def main():
         rate = summary["samples_per_second"]
         bare = ceiling(agents) if per_process == 1 else None
         share = f"{bare:>10.1f} {100 * rate / bare:>9.0f}%" if bare else f"{'-':>10} {'-':>10}"
-        print(f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} {rate:>9.1f} "
-              f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} {reference / rate:>6.0f}x {share}",
-              flush=True)
+        print(
+            f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} "
+            f"{rate:>9.1f} "
+            f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} "
+            f"{reference / rate:>6.0f}x {share}",
+            flush=True,
+        )
     if not args.only or "10" in args.only.split(","):
-        print(f"10 agents and the supervisor as nodes of one process (run_in_process): {in_process_rate(args.steps):.0f} "
-              "samples/s")
-    print("targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 samples) < 120 s total")
+        print(
+            "10 agents and the supervisor as nodes of one process (run_in_process): "
+            f"{in_process_rate(args.steps):.0f} "
+            "samples/s"
+        )
+    print(
+        "targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 "
+        "samples) < 120 s total"
+    )
     if args.namespaces:
         across_namespaces(args.steps)
 

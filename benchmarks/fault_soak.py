@@ -1,4 +1,5 @@
-"""Many distributed runs in drop mode, each with one agent process killed or frozen at random.
+"""
+Many distributed runs in drop mode, each with one agent process killed or frozen at random.
 
     python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 1.0] [--seed 0]
 
@@ -60,7 +61,10 @@ def follows_the_law(bag: Path, config, team: list[int]) -> bool:
         elif topic.endswith("/states"):
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             state = np.array([msg.position, msg.velocity]).T      # (dimensions, 2)
-            states[stamp, int(msg.header.frame_id.rsplit("_", 1)[1])] = (state, np.array(msg.effort)[:, None])
+            states[stamp, int(msg.header.frame_id.rsplit("_", 1)[1])] = (
+                state,
+                np.array(msg.effort)[:, None],
+            )
     for k in range(len(issued) - 1):
         stamp, ids = issued[k]
         following, _ = issued[k + 1]
@@ -73,9 +77,14 @@ def follows_the_law(bag: Path, config, team: list[int]) -> bool:
             if (following, i) not in states:
                 return False
             x_next, u = states[following, i]
-            if not np.array_equal(law.step(states[stamp, i][0], u, seconds(following - stamp)), x_next):
+            if not np.array_equal(
+                law.step(states[stamp, i][0], u, seconds(following - stamp)), x_next
+            ):
                 return False
-            if not any(np.array_equal(law.input(laplacian(topologies[t])[i:i + 1], team_now)[0], u) for t in allowed):
+            if not any(
+                np.array_equal(law.input(laplacian(topologies[t])[i:i + 1], team_now)[0], u)
+                for t in allowed
+            ):
                 return False
     return True
 
@@ -84,9 +93,29 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
     out, bag = folder / f"run{run}", folder / f"run{run}.bag"
     config_path = write_config(folder, args.steps, args.seed + run)
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "sample_consensus.cli", "run", str(config_path), "--out", str(out), "--paced",
-         "--time-scale", "0.01", "--on-agent-loss", "drop", "--agent-timeout", str(args.agent_timeout),
-         "--record", str(bag)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(config_path),
+            "--out",
+            str(out),
+            "--paced",
+            "--time-scale",
+            "0.01",
+            "--on-agent-loss",
+            "drop",
+            "--agent-timeout",
+            str(args.agent_timeout),
+            "--record",
+            str(bag),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     victim, kill = rng.randrange(AGENTS), rng.random() < 0.5
     freeze = 0.0 if kill else rng.uniform(0.2, 2.5)
     try:
@@ -110,21 +139,39 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
         for pid in processes_mentioning(str(folder)):
             os.kill(pid, signal.SIGKILL)
     summary = json.loads((out / "summary.json").read_text())
-    lost = {i: event["at"] for event in summary["events"] if event["event"] == "agent lost" for i in event["agents"]}
+    lost = {
+        i: event["at"]
+        for event in summary["events"]
+        if event["event"] == "agent lost"
+        for i in event["agents"]
+    }
     must_stay = args.agent_timeout - HEARTBEAT_PERIOD - 0.05
     false = [i for i in lost if i != victim or (not kill and freeze < must_stay)]
     config = load_config(config_path)
-    losses = [{key: event[key] for key in ("sample", "agents", "waited_s")} | {"after_fault_s": event["at"] - faulted_at}
-              for event in summary["events"] if event["event"] == "agent lost"]
-    return {"kill": kill, "freeze_s": round(freeze, 2), "victim": victim, "outcome": summary["outcome"],
-            "lost": sorted(lost), "false_drops": false, "losses": losses,
-            "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
-            "law_followed": follows_the_law(bag, config, summary["team"])}
+    losses = [
+        {key: event[key] for key in ("sample", "agents", "waited_s")}
+        | {"after_fault_s": event["at"] - faulted_at}
+        for event in summary["events"]
+        if event["event"] == "agent lost"
+    ]
+    return {
+        "kill": kill,
+        "freeze_s": round(freeze, 2),
+        "victim": victim,
+        "outcome": summary["outcome"],
+        "lost": sorted(lost),
+        "false_drops": false,
+        "losses": losses,
+        "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
+        "law_followed": follows_the_law(bag, config, summary["team"]),
+    }
 
 
 def _cmdline(pid: int) -> str:
     try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        return (
+            Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        )
     except OSError:
         return ""
 
@@ -153,7 +200,10 @@ def main() -> None:
               f"p99 {np.percentile(latencies, 99):.3f} s, max {max(latencies):.3f} s "
               f"(timeout {args.agent_timeout} s + heartbeat {HEARTBEAT_PERIOD} s = "
               f"{args.agent_timeout + HEARTBEAT_PERIOD} s)")
-    print(f"every surviving agent followed the law at every sample: {all(r['law_followed'] for r in results)}")
+    print(
+        "every surviving agent followed the law at every sample: "
+        f"{all(r['law_followed'] for r in results)}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""The middleware's ceiling for the distributed system's message pattern, with no consensus in it.
+"""
+The middleware's ceiling for the distributed system's message pattern, with no consensus in it.
 
-    python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted] [--neighbours P]
+    python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted]
+                                         [--neighbours P]
 
 One coordinator process and N worker processes, on the system's own topics, types, QoS, executor
 and Fast DDS profile: each round the coordinator publishes a sample (UInt64MultiArray) to all
@@ -12,7 +14,8 @@ can beat on the machine. States are taken as bytes, as the system takes them; ``
 takes them as message objects instead, to show what that conversion costs. ``--neighbours P``
 measures the pattern the system does not use, for comparison: a topic per worker, each worker
 reading only its neighbours in a fixed random graph with edge probability P (the coordinator
-reads all), N + 2|E| + N deliveries a round. The clock starts after WARM_UP rounds. `distributed_speed.py` prints the ceiling next to the system's rate.
+reads all), N + 2|E| + N deliveries a round. The clock starts after WARM_UP rounds.
+`distributed_speed.py` prints the ceiling next to the system's rate.
 """
 
 from __future__ import annotations
@@ -36,7 +39,9 @@ def _neighbours(agents: int, density: float) -> list[list[int]]:
     return [np.flatnonzero(row).tolist() for row in adjacency]
 
 
-def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, density: float | None) -> int:
+def _node_loop(
+    role: str, index: int, agents: int, rounds: int, raw: bool, density: float | None
+) -> int:
     import numpy as np
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -60,7 +65,9 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
         if k >= rounds:
             done.append(True)
             return
-        state_pub.publish(protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout))
+        state_pub.publish(
+            protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout)
+        )
 
     def on_state(msg):
         if role != "coordinator":
@@ -81,20 +88,28 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
     else:
         read = _neighbours(agents, density)[index]
     for i in read:
-        node.create_subscription(JointState, state_topic(i), on_state, protocol.STREAM_READER_QOS, raw=raw)
+        node.create_subscription(
+            JointState, state_topic(i), on_state, protocol.STREAM_READER_QOS, raw=raw
+        )
     if role == "coordinator":
-        sample_pub = node.create_publisher(UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS)
+        sample_pub = node.create_publisher(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS
+        )
     else:
         state_pub = node.create_publisher(JointState, state_topic(index), protocol.STREAM_QOS)
-        node.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS)
+        node.create_subscription(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS
+        )
     executor = EventsExecutor(context=context)
     executor.add_node(node)
     never = Future()
     try:
         deadline = time.monotonic() + READY_TIMEOUT
         if role == "coordinator":  # every match on both sides, as the supervisor waits for
-            while not (sample_pub.get_subscription_count() >= agents
-                       and sum(node.count_publishers("/" + state_topic(i)) for i in read) >= agents):
+            while not (
+                sample_pub.get_subscription_count() >= agents
+                and sum(node.count_publishers("/" + state_topic(i)) for i in read) >= agents
+            ):
                 if time.monotonic() > deadline:
                     print("coordinator: workers not matched in time", file=sys.stderr)
                     return 1
@@ -102,7 +117,10 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
             sample_pub.publish(protocol.sample_message(0, 0, 0))
             while received["round"] < WARM_UP and time.monotonic() < deadline + 600:
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
-            start, first = time.perf_counter(), received["round"]  # the workers' matches have settled
+            start, first = (
+                time.perf_counter(),
+                received["round"],
+            )  # the workers' matches have settled
             while not done and time.monotonic() < deadline + 600:
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
             sample_pub.publish(protocol.sample_message(rounds, 0, 0))
@@ -118,19 +136,42 @@ def _node_loop(role: str, index: int, agents: int, rounds: int, raw: bool, densi
         rclpy.try_shutdown(context=context)
 
 
-def ceiling(agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None) -> float:
-    """Rounds per second of the bare message pattern with ``agents`` worker processes."""
+def ceiling(
+    agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None
+) -> float:
+    """Measure rounds per second of the bare message pattern with ``agents`` worker processes."""
     from sample_consensus.launch import RunOptions, child_environment, reserve_domain_id
 
     domain_id, lock = reserve_domain_id()
     env = child_environment(RunOptions(out=None), domain_id)
-    argv = [sys.executable, os.path.abspath(__file__), "--rounds", str(rounds), "--agents", str(agents),
-            *([] if raw else ["--converted"]), *([] if density is None else ["--neighbours", str(density)])]
-    workers = [subprocess.Popen([*argv, "--role", "worker", "--index", str(i)], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-               for i in range(agents)]
-    coordinator = subprocess.Popen([*argv, "--role", "coordinator"], env=env, stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True, start_new_session=True)
+    argv = [
+        sys.executable,
+        os.path.abspath(__file__),
+        "--rounds",
+        str(rounds),
+        "--agents",
+        str(agents),
+        *([] if raw else ["--converted"]),
+        *([] if density is None else ["--neighbours", str(density)]),
+    ]
+    workers = [
+        subprocess.Popen(
+            [*argv, "--role", "worker", "--index", str(i)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        for i in range(agents)
+    ]
+    coordinator = subprocess.Popen(
+        [*argv, "--role", "coordinator"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         out, err = coordinator.communicate(timeout=READY_TIMEOUT + 600)
         if coordinator.returncode != 0:
@@ -153,20 +194,29 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=10)
     parser.add_argument("--rounds", type=int, default=1500)
-    parser.add_argument("--converted", action="store_true", help="take states as message objects, not bytes")
-    parser.add_argument("--neighbours", type=float, metavar="P", help="each worker reads only its neighbours")
+    parser.add_argument(
+        "--converted", action="store_true", help="take states as message objects, not bytes"
+    )
+    parser.add_argument(
+        "--neighbours", type=float, metavar="P", help="each worker reads only its neighbours"
+    )
     parser.add_argument("--role", choices=("coordinator", "worker"), help=argparse.SUPPRESS)
     parser.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
-        return _node_loop(args.role, args.index, args.agents, args.rounds, not args.converted, args.neighbours)
+        return _node_loop(
+            args.role, args.index, args.agents, args.rounds, not args.converted, args.neighbours
+        )
     rate = ceiling(args.agents, args.rounds, not args.converted, args.neighbours)
     per_round = args.agents * (args.agents + 2)
     if args.neighbours is not None:
         per_round = 2 * args.agents + sum(map(len, _neighbours(args.agents, args.neighbours)))
-    print(f"{args.agents} workers + 1 coordinator, states taken {'as messages' if args.converted else 'as bytes'}"
-          f"{'' if args.neighbours is None else f', neighbours only (P = {args.neighbours})'}: "
-          f"{rate:.1f} rounds/s ({per_round} deliveries a round, {rate * per_round:.0f}/s)")
+    print(
+        f"{args.agents} workers + 1 coordinator, states taken "
+        f"{'as messages' if args.converted else 'as bytes'}"
+        f"{'' if args.neighbours is None else f', neighbours only (P = {args.neighbours})'}: "
+        f"{rate:.1f} rounds/s ({per_round} deliveries a round, {rate * per_round:.0f}/s)"
+    )
     return 0
 
 

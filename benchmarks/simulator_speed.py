@@ -1,4 +1,5 @@
-"""Agent-steps per second: the vectorised simulator against a plain per-agent loop, same run.
+"""
+Agent-steps per second: the vectorised simulator against a plain per-agent loop, same run.
 
     python benchmarks/simulator_speed.py [--runs 100] [--agents 100] [--steps 1000]
 
@@ -71,10 +72,16 @@ def main():
     loop_s = time.perf_counter() - start
     loop_rate = args.loop_runs * args.agents * args.loop_steps / loop_s
 
-    print(f"vectorised: {args.runs} runs x {args.agents} agents x {args.steps} samples in {vectorised_s:.2f} s "
-          f"= {vectorised_rate:,.0f} agent-steps/s (target: under 2 s at 100 x 100 x 1000)")
-    print(f"per-agent loop: {args.loop_runs} run x {args.agents} agents x {args.loop_steps} samples in {loop_s:.2f} s "
-          f"= {loop_rate:,.0f} agent-steps/s")
+    print(
+        f"vectorised: {args.runs} runs x {args.agents} agents x {args.steps} samples in "
+        f"{vectorised_s:.2f} s "
+        f"= {vectorised_rate:,.0f} agent-steps/s (target: under 2 s at 100 x 100 x 1000)"
+    )
+    print(
+        f"per-agent loop: {args.loop_runs} run x {args.agents} agents x {args.loop_steps} "
+        f"samples in {loop_s:.2f} s "
+        f"= {loop_rate:,.0f} agent-steps/s"
+    )
     print(f"ratio vectorised / loop: {vectorised_rate / loop_rate:.0f}x (target: >= 50x)")
 
 

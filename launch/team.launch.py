@@ -1,4 +1,5 @@
-"""A whole team: `ros2 launch sample_consensus team.launch.py config:=... [agents:=N] ...`.
+"""
+A whole team: `ros2 launch sample_consensus team.launch.py config:=... [agents:=N] ...`.
 
 The supervisor and the agent processes are launch_ros Nodes with the config's effective
 parameters (file plus overrides, as `sample-consensus run` gives them). The launch ends when the
@@ -21,14 +22,22 @@ from sample_consensus.launch import agent_groups, agent_namespace, discovery_pro
 
 PACKAGE = 'sample_consensus'
 ARGUMENTS = {
-    'config': ('parameter file of the experiment (default: the paper\'s Example 1)',
-               os.path.join(get_package_share_directory(PACKAGE), 'config', 'example1.yaml')),
+    'config': (
+        'parameter file of the experiment (default: the paper\'s Example 1)',
+        os.path.join(get_package_share_directory(PACKAGE), 'config', 'example1.yaml'),
+    ),
     'agents': ('number of agents, overriding the config (empty: the config\'s)', ''),
     'agents_per_process': ('agents hosted by each agent process', '1'),
-    'namespace': ('namespace pattern of each agent process, e.g. robot_{i} ({i}: its first '
-                  'agent; empty: none)', ''),
+    'namespace': (
+        'namespace pattern of each agent process, e.g. robot_{i} ({i}: its first '
+        'agent; empty: none)',
+        '',
+    ),
     'record': ('rosbag2 (MCAP) folder to record every topic into (empty: no recorder)', ''),
-    'out_dir': ('folder for the supervisor\'s summary.json and trajectories.npz (empty: none)', ''),
+    'out_dir': (
+        'folder for the supervisor\'s summary.json and trajectories.npz (empty: none)',
+        '',
+    ),
 }
 
 
@@ -37,8 +46,12 @@ class RunFailed(RuntimeError):
 
 
 def _end_with_the_supervisor(event, context):
-    """A failure shuts the launch down and fails it; after a success every agent and the
-    recorder end by themselves, on the run status "finished" (the launch ends once all have)."""
+    """
+    Fail the launch when the run failed; after a success let the team end by itself.
+
+    A failure shuts the launch down (every agent and the recorder are ended); after a success they
+    end on the run status "finished", and the launch once all have.
+    """
     if event.returncode != 0:
         raise RunFailed(f'supervisor exited with {event.returncode}: the run failed')
     return []
@@ -59,8 +72,16 @@ def _team(context):
     agents = []
     for ids in agent_groups(list(range(config.agents)), int(value['agents_per_process'])):
         namespace = agent_namespace(value['namespace'], ids[0]) if value['namespace'] else ''
-        agents.append(Node(package=PACKAGE, executable='agent', namespace=namespace, output='screen',
-                           arguments=['--ids', ','.join(map(str, ids))], parameters=[parameters]))
+        agents.append(
+            Node(
+                package=PACKAGE,
+                executable='agent',
+                namespace=namespace,
+                output='screen',
+                arguments=['--ids', ','.join(map(str, ids))],
+                parameters=[parameters],
+            )
+        )
     handler = RegisterEventHandler(OnProcessExit(target_action=supervisor,
                                                  on_exit=_end_with_the_supervisor))
     return [*recorder, supervisor, *agents, handler]

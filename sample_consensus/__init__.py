@@ -1,4 +1,5 @@
-"""Sampled-data consensus of double integrators under nonuniform sampling and switching topology.
+"""
+Sampled-data consensus of double integrators under nonuniform sampling and switching topology.
 
 The core modules (design, certificate, dynamics, topology, schedule, simulate, config) and the
 protocol's state machines (lockstep) import no ROS code; the node modules (agent, supervisor,

@@ -1,4 +1,5 @@
-"""Agent nodes: one ROS node per agent, and one per process holding their subscriptions.
+"""
+Agent nodes: one ROS node per agent, and one per process holding their subscriptions.
 
 The protocol itself (what a sample, a topology or a state does to an agent) is
 ``lockstep.agent``'s: these nodes decode each message once per process, hand it to the
@@ -27,20 +28,27 @@ from .spin import node_arguments, node_main
 
 
 def own_name(name: str) -> list[str]:
-    """Arguments naming one node ``name`` whatever the process's ``__node`` remap says: a node's
-    own remap wins over the process's, and one name cannot name several nodes of a process."""
+    """
+    Name one node ``name`` whatever the process's ``__node`` remap says.
+
+    A node's own remap wins over the process's, and one name cannot name several nodes of a
+    process.
+    """
     return ["--ros-args", "-r", f"__node:={name}"]
 
 
 class AgentNode(Node):
-    """Agent ``agent_id``'s node: its parameters and publishers; its machine is ``machine``.
+    """
+    Agent ``agent_id``'s node: its parameters and publishers; its machine is ``machine``.
 
     Its identity on the team's topics is ``agent_<id>`` whatever the node is called: alone in its
     process it takes the process's ``__node`` name (``ros2 run ... name:=``) and namespace; among
     several (``shared``) it keeps ``agent_<id>`` and takes the namespace only.
     """
 
-    def __init__(self, agent_id: int, *, context=None, parameter_overrides=(), shared: bool = False):
+    def __init__(
+        self, agent_id: int, *, context=None, parameter_overrides=(), shared: bool = False
+    ):
         overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
         name = protocol.agent_name(agent_id)
         super().__init__(name, context=context, parameter_overrides=overrides,
@@ -48,16 +56,25 @@ class AgentNode(Node):
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
-            raise InputError(f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})")
+            raise InputError(
+                f"agent_id: must be in 0..{self.config.agents - 1} (got {self.agent_id})"
+            )
         self.options = dict(
-            start_timeout=protocol.declare_checked(self, "start_timeout", AGENT_START_TIMEOUT, float, minimum=0.0),
-            supervisor_timeout=protocol.declare_checked(self, "supervisor_timeout", SUPERVISOR_TIMEOUT, float,
-                                                        minimum=0.0))
+            start_timeout=protocol.declare_checked(
+                self, "start_timeout", AGENT_START_TIMEOUT, float, minimum=0.0
+            ),
+            supervisor_timeout=protocol.declare_checked(
+                self, "supervisor_timeout", SUPERVISOR_TIMEOUT, float, minimum=0.0
+            ),
+        )
         self.machine = None                              # set by the host that feeds this agent
         self.log_limiter = protocol.LogLimiter()
-        self.state_publisher = self.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
-        self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC,
-                                                      protocol.LATCHED_QOS)
+        self.state_publisher = self.create_publisher(
+            JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS
+        )
+        self.status_publisher = self.create_publisher(
+            DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
+        )
 
     @property
     def finished(self) -> bool:
@@ -73,8 +90,15 @@ class AgentNode(Node):
 
     def apply(self, action) -> None:
         if isinstance(action, PublishState):
-            self.state_publisher.publish(protocol.state_message(
-                self.agent_id, action.stamp_ns, action.state, action.held_input, self.machine.layout))
+            self.state_publisher.publish(
+                protocol.state_message(
+                    self.agent_id,
+                    action.stamp_ns,
+                    action.state,
+                    action.held_input,
+                    self.machine.layout,
+                )
+            )
         elif isinstance(action, Report):
             self.status_publisher.publish(protocol.report_message(
                 self.machine.name, action, self.get_fully_qualified_name()))
@@ -83,14 +107,18 @@ class AgentNode(Node):
             elif action.message.startswith("dropped from the team"):
                 self.get_logger().warning(f"{action.message}; stopping")
         elif isinstance(action, Drop) and self.log_limiter.due(action.cause):
-            protocol.log(self.get_logger(), action.level,
-                         f"dropped ({action.cause}, {self.dropped[action.cause]} so far): {action.detail}")
+            protocol.log(
+                self.get_logger(),
+                action.level,
+                f"dropped ({action.cause}, {self.dropped[action.cause]} so far): {action.detail}",
+            )
             if action.report:
                 self.apply(self.machine.report(RUNNING, Level.WARN))
 
 
 class AgentHost(Node):
-    """The subscriptions of one process's agents: each message is decoded and checked once.
+    """
+    The subscriptions of one process's agents: each message is decoded and checked once.
 
     Before the start it tells the machines whether its readers have matched every publisher they
     need and how many readers each agent's state publisher has matched (a reliable volatile
@@ -102,7 +130,9 @@ class AgentHost(Node):
     def __init__(self, agents: list[AgentNode], *, context=None):
         self.agents = {agent.agent_id: agent for agent in agents}
         self.config = agents[0].config
-        self.machine = HostMachine(self.config, list(self.agents), now=time.monotonic(), **agents[0].options)
+        self.machine = HostMachine(
+            self.config, list(self.agents), now=time.monotonic(), **agents[0].options
+        )
         super().__init__(self.machine.name, context=context, cli_args=own_name(self.machine.name))
         for agent, machine in zip(agents, self.machine.agents):
             agent.machine = machine
@@ -112,11 +142,13 @@ class AgentHost(Node):
         self.topology_subscription = self.create_subscription(
             Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_READER_QOS)
         self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True)
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True
+        )
         self.run_subscription = self.create_subscription(
             DiagnosticStatus, protocol.RUN_STATUS_TOPIC, self._on_run_status, protocol.LATCHED_QOS)
-        self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC,
-                                                      protocol.LATCHED_QOS)
+        self.status_publisher = self.create_publisher(
+            DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
+        )
         self._apply([machine.report("waiting for discovery") for machine in self.machine.agents])
         self.watch_timer = self.create_timer(0.02, self._tick)
 
@@ -139,7 +171,9 @@ class AgentHost(Node):
                        and self.sample_subscription.get_publisher_count() >= 1
                        and self.topology_subscription.get_publisher_count() >= 1
                        and self.run_subscription.get_publisher_count() >= 1)
-            readers = [agent.state_publisher.get_subscription_count() for agent in self.agents.values()]
+            readers = [
+                agent.state_publisher.get_subscription_count() for agent in self.agents.values()
+            ]
             actions += self.machine.on_discovery(matched, readers)
         self._apply(actions)
 
@@ -147,7 +181,9 @@ class AgentHost(Node):
         try:
             phase = Phase(msg.message)
         except ValueError:
-            self._apply(self.machine.each("on_malformed", "malformed run status", repr(msg.message[:40])))
+            self._apply(
+                self.machine.each("on_malformed", "malformed run status", repr(msg.message[:40]))
+            )
             return
         self._apply(self.machine.each("on_run_status", phase))
 
@@ -169,7 +205,9 @@ class AgentHost(Node):
 
     def _on_state(self, data: bytes) -> None:
         try:
-            index, stamp_ns, values = protocol.decode_serialized_state(data, self.config.agents, self.layout)
+            index, stamp_ns, values = protocol.decode_serialized_state(
+                data, self.config.agents, self.layout
+            )
         except InputError as error:
             self._apply(self.machine.each("on_malformed", "malformed state", str(error)))
             return
@@ -177,9 +215,13 @@ class AgentHost(Node):
 
 
 def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:
-    """The agent nodes of ``ids`` and the host that feeds them, in one context."""
-    agents = [AgentNode(agent_id, context=context, parameter_overrides=parameter_overrides, shared=len(ids) > 1)
-              for agent_id in ids]
+    """Make the agent nodes of ``ids`` and the host that feeds them, in one context."""
+    agents = [
+        AgentNode(
+            agent_id, context=context, parameter_overrides=parameter_overrides, shared=len(ids) > 1
+        )
+        for agent_id in ids
+    ]
     return AgentHost(agents, context=context), agents
 
 
@@ -187,17 +229,24 @@ def _agent_id_parameter(context) -> int:
     """Read agent_id from the command line's parameters before the node, named after it, exists."""
     probe = Node("agent", context=context, start_parameter_services=False, enable_rosout=False)
     try:
-        value = probe.declare_parameter("agent_id", descriptor=ParameterDescriptor(dynamic_typing=True)).value
+        value = probe.declare_parameter(
+            "agent_id", descriptor=ParameterDescriptor(dynamic_typing=True)
+        ).value
     finally:
         probe.destroy_node()
     if isinstance(value, bool) or not isinstance(value, int):
-        raise InputError(f"agent_id: must be an integer, e.g. --ros-args -p agent_id:=3 (got {value!r})")
+        raise InputError(
+            f"agent_id: must be an integer, e.g. --ros-args -p agent_id:=3 (got {value!r})"
+        )
     return value
 
 
 def main(argv=None) -> int:
-    """`agent --ros-args -p agent_id:=3 --params-file config/example1.yaml`; several agents in one
-    process with `agent --ids 0,1,2 --ros-args --params-file ...`."""
+    """
+    Run `agent --ros-args -p agent_id:=3 --params-file config/example1.yaml`.
+
+    Several agents in one process: `agent --ids 0,1,2 --ros-args --params-file ...`.
+    """
     argv = sys.argv if argv is None else argv
     args = node_arguments("agent", "sample_consensus agent node(s) of one process", argv,
                           ("--ids", "comma-separated agent ids hosted by this process "
@@ -208,7 +257,9 @@ def main(argv=None) -> int:
         host, agents = host_agents(ids, context)
 
         def outcome() -> int:
-            failures = [f"{agent.get_name()}: {agent.failure}" for agent in agents if agent.failure]
+            failures = [
+                f"{agent.get_name()}: {agent.failure}" for agent in agents if agent.failure
+            ]
             for failure in failures:
                 print(f"agent: {failure}", file=sys.stderr)
             return 1 if failures else 0

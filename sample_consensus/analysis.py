@@ -1,4 +1,5 @@
-"""Rebuild a run from its bag alone: provenance, samples, topologies, every agent's states.
+"""
+Rebuild a run from its bag alone: provenance, samples, topologies, every agent's states.
 
 Reads the MCAP file with the `mcap` package and decodes with `mcap-ros2-support`, so analysis
 needs no ROS installation. The reader streams the file record by record, so a bag whose writer
@@ -54,18 +55,27 @@ class RecordedRun:
     transform: np.ndarray
     version: str
     file_topologies: np.ndarray | None
-    samples: list[tuple[int, int, int]] = field(default_factory=list)        # (k, t_k ns, topology id)
-    topologies: dict[int, tuple[int, np.ndarray]] = field(default_factory=dict)  # id -> (effective ns, W)
-    states: dict[tuple[int, int], tuple] = field(default_factory=dict)        # (t ns, agent) -> (p, v, u)
+    samples: list[tuple[int, int, int]] = field(default_factory=list)  # (k, t_k ns, topology id)
+    topologies: dict[int, tuple[int, np.ndarray]] = field(
+        default_factory=dict
+    )  # id -> (effective ns, W)
+    states: dict[tuple[int, int], tuple] = field(
+        default_factory=dict
+    )  # (t ns, agent) -> (p, v, u)
     duplicates: int = 0
     outcome: str = ""
 
     def trajectories(self):
-        """The stamps, and the states (samples, N, D, n) with NaN where a state is missing or
-        does not fit the model's layout."""
+        """
+        Return the stamps and the states (samples, N, D, n).
+
+        NaN where a state is missing or does not fit the model's layout.
+        """
         layout = StateLayout.of(self.config)
         stamps = [t for _, t, _ in self.samples]
-        state = np.full((len(stamps), self.config.agents, layout.dimensions, layout.states), np.nan)
+        state = np.full(
+            (len(stamps), self.config.agents, layout.dimensions, layout.states), np.nan
+        )
         rows = {t: row for row, t in enumerate(stamps)}
         for (t, agent), (position, velocity, _) in self.states.items():
             row = rows.get(t)
@@ -77,8 +87,11 @@ class RecordedRun:
         return np.array(stamps, dtype=np.int64), state
 
     def per_sample(self):
-        """The stamps and states, which samples have every state, and disagreement and V at those
-        (NaN at the others)."""
+        """
+        Return the stamps, the states and which samples have every state.
+
+        Also disagreement and V at those samples (NaN at the others).
+        """
         stamps, state = self.trajectories()
         complete = ~np.isnan(state).any(axis=(1, 2, 3))
         d = np.full(len(stamps), np.nan)
@@ -90,7 +103,7 @@ class RecordedRun:
 
 
 def _nanoseconds(stamp) -> int:
-    """A decoded builtin_interfaces/Time in ns (protocol.nanoseconds, without importing ROS)."""
+    """Return a decoded builtin_interfaces/Time in ns (protocol.nanoseconds, without ROS)."""
     return stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec
 
 
@@ -105,8 +118,13 @@ def read_run(folder: str | Path) -> RecordedRun:
                 continue   # not the supervisor's payload
             if run is None:
                 topologies = None if status.topologies is None else np.array(status.topologies)
-                run = RecordedRun(from_published(status.config), np.array(status.gain), np.array(status.transform),
-                                  status.version, topologies)
+                run = RecordedRun(
+                    from_published(status.config),
+                    np.array(status.gain),
+                    np.array(status.transform),
+                    status.version,
+                    topologies,
+                )
             if status.phase in (Phase.FINISHED, Phase.ABORTED):
                 run.outcome = status.phase.value
         else:
@@ -128,38 +146,56 @@ def read_run(folder: str | Path) -> RecordedRun:
             if (t, agent) in run.states:
                 run.duplicates += 1
             run.states[(t, agent)] = (list(msg.position), list(msg.velocity), list(msg.effort))
-    run.samples = sorted({(k, t): (k, t, topology) for k, t, topology in sorted(run.samples)}.values())
+    run.samples = sorted(
+        {(k, t): (k, t, topology) for k, t, topology in sorted(run.samples)}.values()
+    )
     return run
 
 
 def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
-    """Disagreement and V per sample, the certificate's verdict, gaps, and the re-run's agreement."""
+    """Disagreement and V per sample, the certificate's verdict, gaps, the re-run's agreement."""
     run = read_run(folder)
     stamps, state, complete, d, v = run.per_sample()
-    missing = {int(run.samples[i][0]): [a for a in range(run.config.agents) if (int(stamps[i]), a) not in run.states]
-               for i in np.flatnonzero(~complete)}
+    missing = {
+        int(run.samples[i][0]): [
+            a for a in range(run.config.agents) if (int(stamps[i]), a) not in run.states
+        ]
+        for i in np.flatnonzero(~complete)
+    }
     ks = [k for k, _, _ in run.samples]
     gaps = [k for k in range(ks[-1] + 1) if k not in set(ks)] if ks else []
     finite_v = v[complete]
     report = {
-        "bag": str(folder), "outcome": run.outcome or "incomplete", "samples": len(stamps),
-        "agents": run.config.agents, "K": run.gain.tolist(), "seed": run.config.seed, "version": run.version,
+        "bag": str(folder),
+        "outcome": run.outcome or "incomplete",
+        "samples": len(stamps),
+        "agents": run.config.agents,
+        "K": run.gain.tolist(),
+        "seed": run.config.seed,
+        "version": run.version,
         "topology_switches": len(run.topologies),
-        "lyapunov_decreased_every_sample": bool(np.all(np.diff(finite_v) < 0)) if finite_v.size > 1 else None,
-        "samples_with_missing_states": missing, "missing_sample_indices": gaps, "duplicate_states": run.duplicates,
+        "lyapunov_decreased_every_sample": (
+            bool(np.all(np.diff(finite_v) < 0)) if finite_v.size > 1 else None
+        ),
+        "samples_with_missing_states": missing,
+        "missing_sample_indices": gaps,
+        "duplicate_states": run.duplicates,
         "final_disagreement": float(d[complete][-1]) if complete.any() else None,
-        "disagreement": d.tolist(), "lyapunov": v.tolist(),
+        "disagreement": d.tolist(),
+        "lyapunov": v.tolist(),
     }
     if compare_with_simulator and complete.any():
         rows = np.flatnonzero(complete)
         expected = _simulated_states(run, len(stamps))[rows]
         report["simulator_max_abs_difference"] = float(np.abs(state[rows] - expected).max())
-        report["simulator_agrees"] = bool(np.allclose(state[rows], expected, rtol=1e-9, atol=1e-12))
+        report["simulator_agrees"] = bool(
+            np.allclose(state[rows], expected, rtol=1e-9, atol=1e-12)
+        )
     return report
 
 
 def _simulated_states(run: RecordedRun, samples: int) -> np.ndarray:
-    """The reference simulator's states (samples, N, D, n) for the bag's config, seed and gain."""
+    """Simulate the bag's config, seed and gain: the states (samples, N, D, n)."""
     from .simulate import simulate, simulate_linear
 
     config = run.config.replace(steps=max(samples - 1, 1))

@@ -1,4 +1,5 @@
-"""A rosbag2 bag in the MCAP storage format, written from serialized CDR messages.
+"""
+A rosbag2 bag in the MCAP storage format, written from serialized CDR messages.
 
 The layout is what `ros2 bag record -s mcap` writes: a folder with ``metadata.yaml`` and
 ``<folder>_0.mcap`` (profile ros2, ros2msg schemas, cdr channels with their offered QoS, and the
@@ -30,7 +31,7 @@ def _typestore():
 
 
 def qos_dict(qos) -> dict:
-    """An rclpy QoSProfile in the form rosbag2 (metadata version 9) writes."""
+    """Write an rclpy QoSProfile in the form rosbag2 (metadata version 9) writes."""
     def duration(d):
         return {"sec": d.nanoseconds // 1_000_000_000, "nsec": d.nanoseconds % 1_000_000_000}
 
@@ -54,7 +55,9 @@ class BagWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.file = self.folder / f"{self.folder.name}_0.mcap"
         self._stream = open(self.file, "wb")
-        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.NONE)
+        self._writer = Writer(
+            self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.NONE
+        )
         self._writer.start(profile="ros2", library=f"sample_consensus {__version__}")
         self._typestore = _typestore()
         self.topics: dict[str, dict] = {}
@@ -66,7 +69,9 @@ class BagWriter:
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: list[dict]) -> None:
         msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
-        schema = self._writer.register_schema(name=msgtype, encoding="ros2msg", data=msgdef.encode())
+        schema = self._writer.register_schema(
+            name=msgtype, encoding="ros2msg", data=msgdef.encode()
+        )
         channel = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=schema,
             metadata={"offered_qos_profiles": yaml.safe_dump(offered_qos, sort_keys=False)})
@@ -75,8 +80,13 @@ class BagWriter:
 
     def write(self, topic: str, receive_ns: int, data: bytes) -> None:
         entry = self.topics[topic]
-        self._writer.add_message(channel_id=entry["channel"], log_time=receive_ns, publish_time=receive_ns,
-                                 data=data, sequence=entry["count"])
+        self._writer.add_message(
+            channel_id=entry["channel"],
+            log_time=receive_ns,
+            publish_time=receive_ns,
+            data=data,
+            sequence=entry["count"],
+        )
         entry["count"] += 1
         self.first_ns = receive_ns if self.first_ns is None else min(self.first_ns, receive_ns)
         self.last_ns = max(self.last_ns, receive_ns)
@@ -90,7 +100,14 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(self.metadata()["rosbag2_bagfile_information"])})
+        self._writer.add_metadata(
+            "rosbag2",
+            {
+                "serialized_metadata": yaml.safe_dump(
+                    self.metadata()["rosbag2_bagfile_information"]
+                )
+            },
+        )
         self._writer.finish()
         self._stream.close()
         self._write_metadata()
@@ -99,22 +116,41 @@ class BagWriter:
         start = self.first_ns or 0
         duration = max(0, self.last_ns - start)
         count = sum(t["count"] for t in self.topics.values())
-        return {"rosbag2_bagfile_information": {
-            "version": 9, "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": count,
-            "topics_with_message_count": [
-                {"topic_metadata": {"name": topic, "type": t["type"], "serialization_format": "cdr",
-                                    "offered_qos_profiles": t["qos"], "type_description_hash": t["hash"]},
-                 "message_count": t["count"]}
-                for topic, t in self.topics.items()],
-            "compression_format": "", "compression_mode": "",
-            "relative_file_paths": [self.file.name],
-            "files": [{"path": self.file.name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": count}],
-            "custom_data": dict(self.custom_data),
-            "ros_distro": "jazzy",
-        }}
+        return {
+            "rosbag2_bagfile_information": {
+                "version": 9,
+                "storage_identifier": "mcap",
+                "duration": {"nanoseconds": duration},
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "message_count": count,
+                "topics_with_message_count": [
+                    {
+                        "topic_metadata": {
+                            "name": topic,
+                            "type": t["type"],
+                            "serialization_format": "cdr",
+                            "offered_qos_profiles": t["qos"],
+                            "type_description_hash": t["hash"],
+                        },
+                        "message_count": t["count"],
+                    }
+                    for topic, t in self.topics.items()
+                ],
+                "compression_format": "",
+                "compression_mode": "",
+                "relative_file_paths": [self.file.name],
+                "files": [
+                    {
+                        "path": self.file.name,
+                        "starting_time": {"nanoseconds_since_epoch": start},
+                        "duration": {"nanoseconds": duration},
+                        "message_count": count,
+                    }
+                ],
+                "custom_data": dict(self.custom_data),
+                "ros_distro": "jazzy",
+            }
+        }
 
     def _write_metadata(self) -> None:
         temporary = self.folder / "metadata.yaml.tmp"

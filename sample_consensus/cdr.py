@@ -1,4 +1,5 @@
-"""A sensor_msgs/JointState read straight from its serialized (CDR) bytes. No ROS import.
+"""
+A sensor_msgs/JointState read straight from its serialized (CDR) bytes. No ROS import.
 
 Every agent process and the supervisor take every state of every sample, N (N + 1) messages a
 sample; converting each into a Python message object was measured to cost about a third of the
@@ -40,7 +41,8 @@ _STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
 
 
 def decode_joint_state(data: bytes) -> JointStateFields:
-    """The fields of a serialized JointState, or InputError (truncated, not CDR, bad string).
+    """
+    Return the fields of a serialized JointState, or InputError (truncated, not CDR, bad string).
 
     Written out field by field with few calls: it runs for every state every process takes.
     """
@@ -52,6 +54,7 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     uint32 = _UINT32[order].unpack_from
     sec, nanosec = _STAMP[order].unpack_from(data, _HEADER)
     offset = _HEADER + 8
+
     def read_string(offset: int) -> tuple[str, int]:
         offset += -(offset - _HEADER) % 4
         (length,) = uint32(data, offset)

@@ -1,4 +1,5 @@
-"""The contraction certificate of Theorem 2 for a gain K and a transformation T.
+"""
+The contraction certificate of Theorem 2 for a gain K and a transformation T.
 
 rho(h) = max over lambda in [lambda_min, lambda_max] of sigma_max(T^-1 S(h, lambda) T), with
 S(h, lambda) = F(h) - lambda G(h) K. S is affine in lambda and the spectral norm is convex, so the
@@ -32,18 +33,24 @@ def transformed_closed_loop(h, lam, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DO
 
 def sigma_max(h, lam, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B) -> np.ndarray:
     """Largest singular value of T^-1 S(h, lambda) T on a grid of (h, lambda)."""
-    return np.linalg.norm(transformed_closed_loop(h, lam, gain, transform, a, b), ord=2, axis=(-2, -1))
+    return np.linalg.norm(
+        transformed_closed_loop(h, lam, gain, transform, a, b), ord=2, axis=(-2, -1)
+    )
 
 
-def contraction_factor(h, region: Region, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B):
+def contraction_factor(
+    h, region: Region, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B
+):
     """rho(h): the worst sigma_max over the lambda interval, from its two endpoints (convexity)."""
     h = np.asarray(h, float)
     ends = np.array([region.lambda_min, region.lambda_max])
     return sigma_max(h[..., None], ends, gain, transform, a, b).max(axis=-1)
 
 
-def small_h_slope(region: Region, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B) -> float:
-    """max over lambda of the log norm of T^-1 (A - lambda B K) T: d sigma_max / dh at h = 0+."""
+def small_h_slope(
+    region: Region, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B
+) -> float:
+    """Return max over lambda of the log norm of T^-1 (A - lambda B K) T (d sigma/dh at 0+)."""
     t_inv = np.linalg.inv(transform)
     gain = np.atleast_2d(np.asarray(gain, float))
     slopes = []
@@ -79,13 +86,15 @@ def h_grid(hmax: float, points: int = 400) -> np.ndarray:
 
 
 def refine_around_peaks(grid: np.ndarray, rho, rounds: int = 3, peaks: int = 8, points: int = 64):
-    """Densify the grid around the largest local maxima of rho (and at hmax), where 1 is nearest."""
+    """Densify the grid around the largest local maxima of rho and at hmax (nearest to 1)."""
     values = rho(grid)
     for _ in range(rounds):
         interior = np.flatnonzero((values[1:-1] >= values[:-2]) & (values[1:-1] >= values[2:])) + 1
         candidates = np.concatenate([interior, [len(grid) - 1]])
         top = candidates[np.argsort(values[candidates])[::-1][:peaks]]
-        dense = [np.linspace(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)], points) for i in top]
+        dense = [
+            np.linspace(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)], points) for i in top
+        ]
         grid = np.unique(np.concatenate([grid, *dense]))
         values = rho(grid)
     return grid, values

@@ -1,4 +1,5 @@
-"""`sample-consensus`: design, certify, simulate and run from one entry point.
+"""
+`sample-consensus`: design, certify, simulate and run from one entry point.
 
 Bad input anywhere ends with one line on stderr and exit status 2; `certify` exits 1 when the
 gain is not certified.
@@ -70,7 +71,9 @@ def _heatmap(args, region, gain, transform, payload: dict, a=None, b=None) -> No
         a = DOUBLE_INTEGRATOR_A if a is None else a
         b = DOUBLE_INTEGRATOR_B if b is None else b
         hs, lams, values = heatmap(gain, transform, region, a=a, b=b)
-        heatmap_figure(hs, lams, values, args.plot, f"{_gain_label(gain)}, max on grid {values.max():.6f}")
+        heatmap_figure(
+            hs, lams, values, args.plot, f"{_gain_label(gain)}, max on grid {values.max():.6f}"
+        )
         payload["plot"] = args.plot
 
 
@@ -83,13 +86,25 @@ def cmd_design(args) -> int:
     design = design_gain(region)
     certificate = certify(design.gain, design.transform, region)
     payload = {
-        "K": design.gain, "T": design.transform, "mu1": design.mu1, "mu2": design.mu2,
-        "a": design.bounds.a, "b": design.bounds.b, "c": design.bounds.c, "d": design.bounds.d,
-        "k1": design.k1, "k2": design.k2, "method": design.method,
+        "K": design.gain,
+        "T": design.transform,
+        "mu1": design.mu1,
+        "mu2": design.mu2,
+        "a": design.bounds.a,
+        "b": design.bounds.b,
+        "c": design.bounds.c,
+        "d": design.bounds.d,
+        "k1": design.k1,
+        "k2": design.k2,
+        "method": design.method,
         "inequalities": design.inequalities(),
         **certificate.as_dict(),
         "rigorous": prove_contraction(design.gain, design.transform, region).certified,
-        "region": {"hmax": region.hmax, "lambda_min": region.lambda_min, "lambda_max": region.lambda_max},
+        "region": {
+            "hmax": region.hmax,
+            "lambda_min": region.lambda_min,
+            "lambda_max": region.lambda_max,
+        },
     }
     _heatmap(args, region, design.gain, design.transform, payload)
     _print(payload, args.json)
@@ -104,13 +119,17 @@ def _transform(args, n: int = 2):
     if len(args.transform) != n * n:
         raise InputError(f"--transform: needs n x n = {n * n} values (got {len(args.transform)})")
     transform = np.array(args.transform, dtype=float).reshape(n, n)
-    if not np.all(np.isfinite(transform)) or abs(np.linalg.det(transform)) < 1e-12 * max(1.0, np.abs(transform).max() ** 2):
-        raise InputError(f"--transform: T must be finite and invertible (got {transform.tolist()})")
+    if not np.all(np.isfinite(transform)) or abs(np.linalg.det(transform)) < 1e-12 * max(
+        1.0, np.abs(transform).max() ** 2
+    ):
+        raise InputError(
+            f"--transform: T must be finite and invertible (got {transform.tolist()})"
+        )
     return transform
 
 
 def _system(args):
-    """(A, B) from --model and its parameters, or --A/--B for a custom model."""
+    """Return (A, B) from --model and its parameters, or --A/--B for a custom model."""
     from .models import check_system, model_matrices
 
     if args.A is not None or args.B is not None:
@@ -118,7 +137,9 @@ def _system(args):
             raise InputError("--A and --B go together")
         n = int(round(len(args.A) ** 0.5))
         if n * n != len(args.A) or len(args.B) % n:
-            raise InputError(f"--A needs n x n values and --B n x m (got {len(args.A)} and {len(args.B)})")
+            raise InputError(
+                f"--A needs n x n values and --B n x m (got {len(args.A)} and {len(args.B)})"
+            )
         return check_system(np.array(args.A).reshape(n, n), np.array(args.B).reshape(n, -1))
     return model_matrices(args.model, args.damping, args.time_constant)
 
@@ -129,9 +150,16 @@ def cmd_certify(args) -> int:
     if args.config:
         region, a, b, gain, transform = _controller_of_config(args)
     else:
-        missing = [flag for flag, value in (("--gain", args.gain), ("--hmax", args.hmax),
-                                            ("--lambda-min", args.lambda_min), ("--lambda-max", args.lambda_max))
-                   if value is None]
+        missing = [
+            flag
+            for flag, value in (
+                ("--gain", args.gain),
+                ("--hmax", args.hmax),
+                ("--lambda-min", args.lambda_min),
+                ("--lambda-max", args.lambda_max),
+            )
+            if value is None
+        ]
         if missing:
             raise InputError(f"{', '.join(missing)}: needed (or --config FILE)")
         region = _region(args)
@@ -139,7 +167,9 @@ def cmd_certify(args) -> int:
         n, m = b.shape
         gain = np.array(args.gain, dtype=float)
         if not np.all(np.isfinite(gain)) or gain.size != m * n:
-            raise InputError(f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})")
+            raise InputError(
+                f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})"
+            )
         gain = gain.reshape(m, n)
         if args.transform is None and n != 2:
             raise InputError(f"--transform: needed for this model (n x n = {n * n} values)")
@@ -158,18 +188,31 @@ def _controller_of_config(args):
     from .config import load_config
     from .controller import resolve_controller
 
-    given = [flag for flag, value in (("--gain", args.gain), ("--transform", args.transform), ("--hmax", args.hmax),
-                                      ("--lambda-min", args.lambda_min), ("--lambda-max", args.lambda_max),
-                                      ("--A", args.A), ("--B", args.B)) if value is not None]
+    given = [
+        flag
+        for flag, value in (
+            ("--gain", args.gain),
+            ("--transform", args.transform),
+            ("--hmax", args.hmax),
+            ("--lambda-min", args.lambda_min),
+            ("--lambda-max", args.lambda_max),
+            ("--A", args.A),
+            ("--B", args.B),
+        )
+        if value is not None
+    ]
     if given or args.model != "double_integrator":
-        raise InputError(f"--config: the file gives the model, region, K and T; drop {', '.join(given) or '--model'}")
+        raise InputError(
+            "--config: the file gives the model, region, K and T; drop "
+            f"{', '.join(given) or '--model'}"
+        )
     config = load_config(args.config)
     a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
     return config.region, a, b, gain, transform
 
 
 def _proof(gain, transform, region) -> dict:
-    """The exact check of rigorous.py, as reported by certify and synthesize."""
+    """Run the exact check of rigorous.py, as reported by certify and synthesize."""
     from .rigorous import prove_contraction
 
     proof = prove_contraction(gain, transform, region)
@@ -183,12 +226,21 @@ def cmd_synthesize(args) -> int:
 
     region = _region(args)
     a, b = _system(args)
-    compare = _comparison_config(args.compare, region) if args.compare else None  # refused before solving
+    compare = (
+        _comparison_config(args.compare, region) if args.compare else None
+    )  # refused before solving
     result = synthesize(region, a, b)
-    payload = {"K": result.gain, "T": result.transform, "certified_rate": result.verification.certified_rate,
-               "sdp_rate": result.design_rate, "margin": result.margin, "certified": result.verification.certified,
-               "sdp_grid_points": result.grid_points, "verification_grid_points": result.verification.grid_points,
-               "sigma_max_at_hmax": result.verification.sigma_max_at_hmax}
+    payload = {
+        "K": result.gain,
+        "T": result.transform,
+        "certified_rate": result.verification.certified_rate,
+        "sdp_rate": result.design_rate,
+        "margin": result.margin,
+        "certified": result.verification.certified,
+        "sdp_grid_points": result.grid_points,
+        "verification_grid_points": result.verification.grid_points,
+        "sigma_max_at_hmax": result.verification.sigma_max_at_hmax,
+    }
     if is_double_integrator(a, b):
         payload["rigorous"] = _proof(result.gain, result.transform, region)
         paper = design_gain(region)
@@ -202,7 +254,7 @@ def cmd_synthesize(args) -> int:
 
 
 def _comparison_config(path: str, region):
-    """The config of --compare, which must be for the region synthesised."""
+    """Load the config of --compare, which must be for the region synthesised."""
     from .config import load_config
 
     config = load_config(path)
@@ -228,12 +280,19 @@ def _compare_on_schedules(args, config, result) -> dict:
         first = np.where(below.any(axis=1), below.argmax(axis=1), -1)
         t = run.sample_times
         reached = first >= 0
-        out[name] = {"median_final_disagreement": float(np.median(run.disagreement[:, -1])),
-                     "runs_below_1e-3": int(reached.sum()),
-                     "median_time_to_1e-3_s": float(np.median(t[reached, first[reached]])) if reached.any() else None}
+        out[name] = {
+            "median_final_disagreement": float(np.median(run.disagreement[:, -1])),
+            "runs_below_1e-3": int(reached.sum()),
+            "median_time_to_1e-3_s": (
+                float(np.median(t[reached, first[reached]])) if reached.any() else None
+            ),
+        }
     if args.plot:
-        comparison_figure({k: (v.disagreement, v.sample_times) for k, v in runs.items()}, args.plot,
-                          f"{args.runs} runs of {Path(args.compare).name}, same schedules")
+        comparison_figure(
+            {k: (v.disagreement, v.sample_times) for k, v in runs.items()},
+            args.plot,
+            f"{args.runs} runs of {Path(args.compare).name}, same schedules",
+        )
         out["plot"] = args.plot
     return out
 
@@ -260,20 +319,44 @@ def cmd_simulate(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if config.double_integrator:
-        with tqdm(total=config.steps, desc="samples", unit="step", disable=None, file=sys.stderr) as bar:
-            result = simulate(config, gain[0], transform, runs=args.runs, save_trajectories=args.save_trajectories,
-                              progress=lambda k: bar.update(1))
+        with tqdm(
+            total=config.steps, desc="samples", unit="step", disable=None, file=sys.stderr
+        ) as bar:
+            result = simulate(
+                config,
+                gain[0],
+                transform,
+                runs=args.runs,
+                save_trajectories=args.save_trajectories,
+                progress=lambda k: bar.update(1),
+            )
     else:
-        result = simulate_linear(config, a, b, gain, transform, runs=args.runs, save_trajectories=args.save_trajectories)
+        result = simulate_linear(
+            config, a, b, gain, transform, runs=args.runs, save_trajectories=args.save_trajectories
+        )
     disagreement_figure(result.disagreement, np.ravel(gain), out / "disagreement.png")
     t = result.sample_times
     lyapunov_figure(result.lyapunov, t, certificate.certified_rate, out / "lyapunov.png")
     lyapunov_ratio = result.lyapunov[:, 1:] / result.lyapunov[:, :-1]
-    bound_held = bool(np.all(result.lyapunov <= result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)))
+    bound_held = bool(
+        np.all(
+            result.lyapunov
+            <= result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)
+        )
+    )
     summary = {
-        "config": config.parameters(), "runs": args.runs, "K": gain, "T": transform, "A": a, "B": b,
-        "certified": certificate.certified, "certified_rate": certificate.certified_rate,
-        "final_disagreement": {"max": result.disagreement[:, -1].max(), "median": float(np.median(result.disagreement[:, -1]))},
+        "config": config.parameters(),
+        "runs": args.runs,
+        "K": gain,
+        "T": transform,
+        "A": a,
+        "B": b,
+        "certified": certificate.certified,
+        "certified_rate": certificate.certified_rate,
+        "final_disagreement": {
+            "max": result.disagreement[:, -1].max(),
+            "median": float(np.median(result.disagreement[:, -1])),
+        },
         "initial_disagreement": {"max": result.disagreement[:, 0].max()},
         "lyapunov_decreased_every_sample": bool((lyapunov_ratio < 1).all()),
         "largest_lyapunov_ratio": lyapunov_ratio.max(),
@@ -283,14 +366,17 @@ def cmd_simulate(args) -> int:
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
     if args.save_trajectories:
         np.savez_compressed(out / "trajectories.npz", **result.trajectories())
-    print(f"final disagreement (max over {args.runs} runs): {summary['final_disagreement']['max']:.3e}; "
-          f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; "
-          f"V <= V0 exp(-{certificate.certified_rate:.4g} t): {bound_held}; wrote {out}")
+    print(
+        f"final disagreement (max over {args.runs} runs): "
+        f"{summary['final_disagreement']['max']:.3e}; "
+        f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; "
+        f"V <= V0 exp(-{certificate.certified_rate:.4g} t): {bound_held}; wrote {out}"
+    )
     return 0
 
 
 def _agents_here(args, config) -> tuple[list[int], bool]:
-    """Which agents this host runs, and whether it runs the supervisor (several hosts: one each)."""
+    """Return the agents this host runs, and whether it runs the supervisor (one host does)."""
     from .config import parse_agent_ids
 
     if args.only_agents and args.skip_agents:
@@ -313,7 +399,9 @@ def cmd_run(args) -> int:
     config = _load(args)
     law, transform = agent_law(config)
     if not certify(law.gain, transform, config.region, law.a, law.b).certified:
-        raise InputError(f"gain {law.gain.tolist()} is not certified for the region; refusing to run")
+        raise InputError(
+            f"gain {law.gain.tolist()} is not certified for the region; refusing to run"
+        )
     config.topologies_from_file()  # a bad topology file is refused before any process starts
     if args.time_scale < 0:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
@@ -323,15 +411,32 @@ def cmd_run(args) -> int:
     if (args.only_agents or args.skip_agents) and args.domain_id is None:
         raise InputError("--domain-id: every host of a run must use the same one; give it")
     out = Path(args.out or Path("runs") / Path(args.config).stem)
-    options = RunOptions(out=out, agents_per_process=args.agents_per_process, paced=args.paced,
-                         time_scale=args.time_scale, domain_id=args.domain_id, discovery_range=args.discovery_range,
-                         record=Path(args.record) if args.record else None, on_agent_loss=args.on_agent_loss,
-                         agent_timeout=args.agent_timeout, agent_ids=agent_ids, supervisor=supervisor_here,
-                         static_peers=args.static_peers, transport=args.transport, namespace=args.namespace)
-    with tqdm(total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr) as bar:
+    options = RunOptions(
+        out=out,
+        agents_per_process=args.agents_per_process,
+        paced=args.paced,
+        time_scale=args.time_scale,
+        domain_id=args.domain_id,
+        discovery_range=args.discovery_range,
+        record=Path(args.record) if args.record else None,
+        on_agent_loss=args.on_agent_loss,
+        agent_timeout=args.agent_timeout,
+        agent_ids=agent_ids,
+        supervisor=supervisor_here,
+        static_peers=args.static_peers,
+        transport=args.transport,
+        namespace=args.namespace,
+    )
+    with tqdm(
+        total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr
+    ) as bar:
         def progress(record):
             bar.n = record["progress"]
-            bar.set_postfix(disagreement=f"{record['disagreement']:.3e}", V=f"{record['lyapunov']:.3e}", refresh=False)
+            bar.set_postfix(
+                disagreement=f"{record['disagreement']:.3e}",
+                V=f"{record['lyapunov']:.3e}",
+                refresh=False,
+            )
             bar.refresh()
 
         options.progress = progress
@@ -342,14 +447,24 @@ def cmd_run(args) -> int:
             print(f"sample-consensus: run failed: {error}", file=sys.stderr)
             return 1
     for event in summary.get("events", []):
-        print(f"sample {event['sample']}: {event['event']}: "
-              + ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("sample", "event")), file=sys.stderr)
+        print(
+            f"sample {event['sample']}: {event['event']}: "
+            + ", ".join(f"{k}={v}" for k, v in event.items() if k not in ("sample", "event")),
+            file=sys.stderr,
+        )
     if not supervisor_here:
-        print(f"agents {', '.join(map(str, agent_ids))} finished; the supervisor's host has the report; wrote {out}")
+        print(
+            f"agents {', '.join(map(str, agent_ids))} finished; the supervisor's host has the "
+            f"report; wrote {out}"
+        )
         return 0
-    print(f"{summary['samples']} samples in {summary['wall_time_s']:.2f} s ({summary['samples_per_second']:.0f}/s) "
-          f"over {summary['launcher']['processes']} processes; final disagreement {summary['final_disagreement']:.3e}; "
-          f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}")
+    print(
+        f"{summary['samples']} samples in {summary['wall_time_s']:.2f} s "
+        f"({summary['samples_per_second']:.0f}/s) "
+        f"over {summary['launcher']['processes']} processes; final disagreement "
+        f"{summary['final_disagreement']:.3e}; "
+        f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}"
+    )
     return 0
 
 
@@ -360,10 +475,15 @@ def cmd_analyze(args) -> int:
     if args.json:
         print(json.dumps(_jsonable(report), indent=2))
     else:
-        summary = {key: value for key, value in report.items() if key not in ("disagreement", "lyapunov")}
+        summary = {
+            key: value for key, value in report.items() if key not in ("disagreement", "lyapunov")
+        }
         _print(summary, False)
-    healthy = report["lyapunov_decreased_every_sample"] and not report["samples_with_missing_states"] \
+    healthy = (
+        report["lyapunov_decreased_every_sample"]
+        and not report["samples_with_missing_states"]
         and not report["missing_sample_indices"]
+    )
     return 0 if healthy else 1
 
 
@@ -373,9 +493,15 @@ def cmd_plot(args) -> int:
 
     run = read_run(args.bag)
     stamps, state, complete, d, v = run.per_sample()
-    recorded_run_figure(stamps[complete], state[complete][..., 0], d[complete], v[complete], args.out,
-                        f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
-                        + _gain_label(run.gain))
+    recorded_run_figure(
+        stamps[complete],
+        state[complete][..., 0],
+        d[complete],
+        v[complete],
+        args.out,
+        f"{Path(args.bag).name}: {run.config.agents} agents, seed {run.config.seed}, "
+        + _gain_label(run.gain),
+    )
     print(f"wrote {args.out}")
     return 0
 
@@ -404,11 +530,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def region_flags(p, required=True):
-        p.add_argument("--hmax", type=float, required=required, help="longest sampling interval, s")
-        p.add_argument("--lambda-min", type=float, required=required, help="smallest nonzero Laplacian eigenvalue")
-        p.add_argument("--lambda-max", type=float, required=required, help="largest Laplacian eigenvalue")
+        p.add_argument(
+            "--hmax", type=float, required=required, help="longest sampling interval, s"
+        )
+        p.add_argument(
+            "--lambda-min",
+            type=float,
+            required=required,
+            help="smallest nonzero Laplacian eigenvalue",
+        )
+        p.add_argument(
+            "--lambda-max", type=float, required=required, help="largest Laplacian eigenvalue"
+        )
         p.add_argument("--json", action="store_true", help="print JSON")
-        p.add_argument("--plot", help="write the sigma_max heatmap over the region to this PNG file")
+        p.add_argument(
+            "--plot", help="write the sigma_max heatmap over the region to this PNG file"
+        )
 
     p = sub.add_parser("design", help="Algorithm 1's gain for a region, with its certificate")
     region_flags(p)
@@ -417,26 +554,48 @@ def build_parser() -> argparse.ArgumentParser:
     def model_flags(p):
         from .models import MODELS
 
-        p.add_argument("--model", choices=[m for m in MODELS if m != "custom"], default="double_integrator")
+        p.add_argument(
+            "--model", choices=[m for m in MODELS if m != "custom"], default="double_integrator"
+        )
         p.add_argument("--damping", type=float, default=0.5, help="1/s, damped_double_integrator")
         p.add_argument("--time-constant", type=float, default=0.5, help="s, vehicle actuator lag")
         p.add_argument("--A", type=float, nargs="+", help="a custom model's A, row by row (n x n)")
         p.add_argument("--B", type=float, nargs="+", help="a custom model's B, row by row (n x m)")
 
     p = sub.add_parser("certify", help="check a gain over a region (exit 0 certified, 1 not)")
-    p.add_argument("--gain", type=float, nargs="+", metavar="K", help="K row by row (the double integrator: KP KV)")
-    p.add_argument("--transform", type=float, nargs="+", metavar="T",
-                   help="T row by row (default for the double integrator: Algorithm 1's T for the region)")
-    p.add_argument("--config", help="a run's parameter file instead of the flags: its model, region, K and T "
-                                    "(Algorithm 1's for a double integrator without a gain), as `run` would use them")
+    p.add_argument(
+        "--gain",
+        type=float,
+        nargs="+",
+        metavar="K",
+        help="K row by row (the double integrator: KP KV)",
+    )
+    p.add_argument(
+        "--transform",
+        type=float,
+        nargs="+",
+        metavar="T",
+        help="T row by row (default for the double integrator: Algorithm 1's T for the region)",
+    )
+    p.add_argument(
+        "--config",
+        help="a run's parameter file instead of the flags: its model, region, K and T "
+        "(Algorithm 1's for a double integrator without a gain), as `run` would use them",
+    )
     region_flags(p, required=False)
     model_flags(p)
     p.set_defaults(func=cmd_certify)
 
-    p = sub.add_parser("synthesize", help="K and T maximising the certified rate (an SDP), verified densely")
+    p = sub.add_parser(
+        "synthesize", help="K and T maximising the certified rate (an SDP), verified densely"
+    )
     region_flags(p)
     model_flags(p)
-    p.add_argument("--compare", metavar="CONFIG", help="simulate the paper's design and the result on this config's schedules")
+    p.add_argument(
+        "--compare",
+        metavar="CONFIG",
+        help="simulate the paper's design and the result on this config's schedules",
+    )
     p.add_argument("--runs", type=int, default=20, help="runs for --compare")
     p.set_defaults(func=cmd_synthesize)
 
@@ -456,26 +615,58 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="the distributed system: a supervisor and agent processes")
     experiment_flags(p, out_required=False)
     p.add_argument("--agents-per-process", type=int, default=1)
-    p.add_argument("--paced", action="store_true", help="wait h_k * time-scale of wall time between samples")
+    p.add_argument(
+        "--paced", action="store_true", help="wait h_k * time-scale of wall time between samples"
+    )
     p.add_argument("--time-scale", type=float, default=1.0)
-    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one of the run's own)")
-    p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
-                   help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes")
-    p.add_argument("--record", metavar="BAG", help="also record every topic into this rosbag2 (MCAP) folder")
-    p.add_argument("--on-agent-loss", choices=LOSS_POLICIES, default=LOSS_POLICIES[0],
-                   help="a lost agent aborts the run (default), or leaves the team and the rest go on")
+    p.add_argument(
+        "--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one of the run's own)"
+    )
+    p.add_argument(
+        "--discovery-range",
+        default="LOCALHOST",
+        choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
+        help="ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes",
+    )
+    p.add_argument(
+        "--record", metavar="BAG", help="also record every topic into this rosbag2 (MCAP) folder"
+    )
+    p.add_argument(
+        "--on-agent-loss",
+        choices=LOSS_POLICIES,
+        default=LOSS_POLICIES[0],
+        help="a lost agent aborts the run (default), or leaves the team and the rest go on",
+    )
     p.add_argument("--agent-timeout", type=float, default=AGENT_TIMEOUT,
                    help=f"s without an agent's state before it is lost (default {AGENT_TIMEOUT})")
-    p.add_argument("--only-agents", metavar="IDS", help="this host runs only these agents (another runs the supervisor)")
-    p.add_argument("--skip-agents", metavar="IDS", help="this host runs the supervisor and all agents but these")
-    p.add_argument("--static-peers", metavar="ADDRESSES", help="ROS_STATIC_PEERS, ';'-separated: the other hosts")
+    p.add_argument(
+        "--only-agents",
+        metavar="IDS",
+        help="this host runs only these agents (another runs the supervisor)",
+    )
+    p.add_argument(
+        "--skip-agents",
+        metavar="IDS",
+        help="this host runs the supervisor and all agents but these",
+    )
+    p.add_argument(
+        "--static-peers",
+        metavar="ADDRESSES",
+        help="ROS_STATIC_PEERS, ';'-separated: the other hosts",
+    )
     p.add_argument("--transport", choices=["default", "udp"], default="default",
                    help="udp: no shared memory, every message over the network (several hosts)")
-    p.add_argument("--namespace", metavar="PATTERN",
-                   help="each agent process in its own namespace, e.g. robot_{i} ({i}: its first agent)")
+    p.add_argument(
+        "--namespace",
+        metavar="PATTERN",
+        help="each agent process in its own namespace, e.g. robot_{i} ({i}: its first agent)",
+    )
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("analyze", help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)")
+    p = sub.add_parser(
+        "analyze",
+        help="rebuild a recorded run from its bag (exit 1 if V ever grew or data is missing)",
+    )
     p.add_argument("bag", help="rosbag2 folder written by `run --record` or the recorder node")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_analyze)
@@ -492,14 +683,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("echo", help="print a topic's messages as YAML")
     p.add_argument("topic")
     p.add_argument("--count", type=int, help="stop after this many messages")
-    p.add_argument("--wait", type=float, default=5.0, help="longest time to wait for a publisher, s")
-    p.add_argument("--full", action="store_true", help="print long arrays whole (default: first 32 items)")
+    p.add_argument(
+        "--wait", type=float, default=5.0, help="longest time to wait for a publisher, s"
+    )
+    p.add_argument(
+        "--full", action="store_true", help="print long arrays whole (default: first 32 items)"
+    )
     p.set_defaults(func=cmd_echo)
 
     p = sub.add_parser("watch", help="live view of a running system")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: at the end of the run)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        help="stop after this many seconds (default: at the end of the run)",
+    )
     p.add_argument("--interval", type=float, default=0.5, help="seconds between frames")
-    p.add_argument("--plain", action="store_true", help="append frames instead of redrawing the screen")
+    p.add_argument(
+        "--plain", action="store_true", help="append frames instead of redrawing the screen"
+    )
     p.set_defaults(func=cmd_watch)
     return parser
 

@@ -1,4 +1,5 @@
-"""Experiment configuration: one ROS 2 parameter file feeds the CLI, the simulator and the nodes.
+"""
+Experiment configuration: one ROS 2 parameter file feeds the CLI, the simulator and the nodes.
 
 The file has the layout ``--params-file`` expects::
 
@@ -49,7 +50,9 @@ class ExperimentConfig:
     time_constant: float = 0.5  # s, vehicle actuator lag
     A: tuple = ()            # custom model: A row by row (n x n)
     B: tuple = ()            # custom model: B row by row (n x m)
-    transform: tuple = ()    # T row by row (n x n), the certificate's coordinates; empty: Algorithm 1's
+    transform: (
+        tuple
+    ) = ()  # T row by row (n x n), the certificate's coordinates; empty: Algorithm 1's
     base_dir: str = field(default="", compare=False)  # resolves a relative topology_file
 
     @property
@@ -57,7 +60,7 @@ class ExperimentConfig:
         return self.model == "double_integrator"
 
     def system(self):
-        """(A, B) of the model, checked."""
+        """Return (A, B) of the model, checked."""
         a = np.array(self.A).reshape(_square(len(self.A)), -1) if self.A else None
         b = np.array(self.B).reshape(a.shape[0], -1) if self.B and a is not None else None
         return model_matrices(self.model, self.damping, self.time_constant, a, b)
@@ -79,7 +82,7 @@ class ExperimentConfig:
         return None if path is None else load_topology_file(path, self.agents, self.region)
 
     def parameters(self) -> dict[str, Any]:
-        """The config as ROS parameter values (the topology file as an absolute path)."""
+        """Return the config as ROS parameter values (the topology file as an absolute path)."""
         values = {key: getattr(self, key) for key in KEYS}
         for key in ("gain", "A", "B", "transform"):
             values[key] = [float(v) for v in getattr(self, key)]
@@ -95,9 +98,29 @@ class ExperimentConfig:
         return from_mapping({**self.parameters(), **changes}, self.base_dir)
 
 
-REQUIRED = ("agents", "dimensions", "hmax", "lambda_min", "lambda_max", "switch_every", "steps", "seed")
-OPTIONAL = ("topology_file", "initial_position_spread", "initial_velocity_spread", "tolerance", "gain",
-            "model", "damping", "time_constant", "A", "B", "transform")
+REQUIRED = (
+    "agents",
+    "dimensions",
+    "hmax",
+    "lambda_min",
+    "lambda_max",
+    "switch_every",
+    "steps",
+    "seed",
+)
+OPTIONAL = (
+    "topology_file",
+    "initial_position_spread",
+    "initial_velocity_spread",
+    "tolerance",
+    "gain",
+    "model",
+    "damping",
+    "time_constant",
+    "A",
+    "B",
+    "transform",
+)
 MATRICES = ("gain", "A", "B", "transform")
 KEYS = REQUIRED + OPTIONAL
 
@@ -142,13 +165,18 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     if model not in MODELS:
         raise InputError(f"model: must be one of {', '.join(MODELS)} (got {model!r})")
     if model == "double_integrator" and len(matrices["gain"]) not in (0, 2):
-        raise InputError(f"gain: must be empty or [k_position, k_velocity] (got {list(matrices['gain'])})")
+        raise InputError(
+            f"gain: must be empty or [k_position, k_velocity] (got {list(matrices['gain'])})"
+        )
     if model == "custom" and not (matrices["A"] and matrices["B"]):
         raise InputError("A, B: the custom model needs both, row by row")
     if matrices["A"] and _square(len(matrices["A"])) ** 2 != len(matrices["A"]):
         raise InputError(f"A: must have n x n entries (got {len(matrices['A'])})")
     if matrices["B"] and matrices["A"] and len(matrices["B"]) % _square(len(matrices["A"])):
-        raise InputError(f"B: must have n x m entries for n = {_square(len(matrices['A']))} (got {len(matrices['B'])})")
+        raise InputError(
+            f"B: must have n x m entries for n = {_square(len(matrices['A']))} (got "
+            f"{len(matrices['B'])})"
+        )
     topology_file = values.get("topology_file", "")
     if not isinstance(topology_file, str):
         raise InputError(f"topology_file: must be a path string (got {topology_file!r})")
@@ -162,8 +190,12 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         steps=_integer("steps", values["steps"], 1),
         seed=_integer("seed", values["seed"], 0, 2**63 - 1),
         topology_file=topology_file,
-        initial_position_spread=_real("initial_position_spread", values.get("initial_position_spread", 1.0), 0.0),
-        initial_velocity_spread=_real("initial_velocity_spread", values.get("initial_velocity_spread", 1.0), 0.0),
+        initial_position_spread=_real(
+            "initial_position_spread", values.get("initial_position_spread", 1.0), 0.0
+        ),
+        initial_velocity_spread=_real(
+            "initial_velocity_spread", values.get("initial_velocity_spread", 1.0), 0.0
+        ),
         tolerance=_real("tolerance", values.get("tolerance", 0.0), 0.0),
         model=model,
         damping=_real("damping", values.get("damping", 0.5)),
@@ -173,17 +205,22 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     )
     Region(config.hmax, config.lambda_min, config.lambda_max)  # raises if the interval is inverted
     if config.hmax * 1e9 < 2:
-        raise InputError(f"hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got {config.hmax})")
+        raise InputError(
+            "hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got "
+            f"{config.hmax})"
+        )
     return config
 
 
 def from_published(parameters: Mapping[str, Any]) -> ExperimentConfig:
-    """The config a supervisor published (``parameters()`` as JSON): empty values left out."""
-    return from_mapping({key: value for key, value in parameters.items() if value != [] and value != ""})
+    """Rebuild the config a supervisor published (``parameters()`` as JSON)."""
+    return from_mapping(
+        {key: value for key, value in parameters.items() if value != [] and value != ""}
+    )
 
 
 def parse_agent_ids(text: str, flag: str, agents: int | None = None) -> list[int]:
-    """'0,2,5': agent ids, each once (and below ``agents`` if given), as a command line gives them."""
+    """Parse '0,2,5' into agent ids, each once (and below ``agents`` if given)."""
     try:
         ids = [int(v) for v in text.split(",")]
     except ValueError:
@@ -200,7 +237,7 @@ def _square(count: int) -> int:
 
 
 def parameter_section(document: Any, source: str) -> Mapping[str, Any]:
-    """The ``/**: ros__parameters:`` mapping of a parameter file."""
+    """Return the ``/**: ros__parameters:`` mapping of a parameter file."""
     if not isinstance(document, dict) or "/**" not in document:
         raise InputError(f"{source}: must be a ROS 2 parameter file with a '/**' section")
     section = document["/**"]

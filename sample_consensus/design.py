@@ -1,4 +1,5 @@
-"""Algorithm 1 of the paper: explicit gain design for double integrators.
+"""
+Algorithm 1 of the paper: explicit gain design for double integrators.
 
 Given the longest sampling interval hmax and the interval [lambda_min, lambda_max] holding every
 nonzero Laplacian eigenvalue, the paper picks the transformation T (through mu1 < mu2) and the
@@ -28,7 +29,9 @@ class Region:
     def __post_init__(self) -> None:
         for name in ("hmax", "lambda_min", "lambda_max"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
                 raise InputError(f"{name} must be a number (got {value!r})")
             if not math.isfinite(value):
                 raise InputError(f"{name} must be finite (got {value})")
@@ -36,16 +39,18 @@ class Region:
             raise InputError(f"hmax must be > 0 s (got {self.hmax})")
         if self.lambda_min <= 0:
             raise InputError(
-                f"lambda_min must be > 0: a connected graph has a positive lambda_2 (got {self.lambda_min})"
+                "lambda_min must be > 0: a connected graph has a positive lambda_2 (got "
+                f"{self.lambda_min})"
             )
         if self.lambda_min > self.lambda_max:
             raise InputError(
-                f"lambda_min must be <= lambda_max (got lambda_min={self.lambda_min} > lambda_max={self.lambda_max})"
+                f"lambda_min must be <= lambda_max (got lambda_min={self.lambda_min} > "
+                f"lambda_max={self.lambda_max})"
             )
 
 
 def transformation(mu1: float, mu2: float) -> np.ndarray:
-    """The paper's T = [[mu2 - mu1, -(mu2 + mu1)], [0, 2]], invertible for mu1 < mu2."""
+    """Return the paper's T = [[mu2 - mu1, -(mu2 + mu1)], [0, 2]], invertible for mu1 < mu2."""
     return np.array([[mu2 - mu1, -(mu2 + mu1)], [0.0, 2.0]])
 
 
@@ -60,7 +65,7 @@ class Bounds:
 
 
 def paper_bounds(region: Region, mu1: float, mu2: float) -> Bounds:
-    """a > k1 > 0,  b > k2 > c,  d > k2 - k1 > 0."""
+    """Return the bounds: a > k1 > 0,  b > k2 > c,  d > k2 - k1 > 0."""
     h, l2, ln = region.hmax, region.lambda_min, region.lambda_max
     return Bounds(
         a=2.0 * (mu2 - mu1) / (h * ln * (mu1 + mu2 + h)),
@@ -71,13 +76,20 @@ def paper_bounds(region: Region, mu1: float, mu2: float) -> Bounds:
 
 
 def consistency_holds(region: Region, mu1: float, mu2: float) -> bool:
-    """Corollary 2: the inequalities have a solution iff (mu1+mu2)/(hmax+max(hmax,2 mu1)) > lambda_N/lambda_2."""
+    """
+    Tell whether the inequalities have a solution (Corollary 2).
+
+    They have iff (mu1+mu2)/(hmax+max(hmax,2 mu1)) > lambda_N/lambda_2.
+    """
     h = region.hmax
     return (mu1 + mu2) / (h + max(h, 2.0 * mu1)) > region.lambda_max / region.lambda_min
 
 
-def paper_inequalities(region: Region, mu1: float, mu2: float, k1: float, k2: float) -> dict[str, bool]:
-    """(ineq:main1)-(ineq:main3) evaluated in exact rational arithmetic on the given floats.
+def paper_inequalities(
+    region: Region, mu1: float, mu2: float, k1: float, k2: float
+) -> dict[str, bool]:
+    """
+    (ineq:main1)-(ineq:main3) evaluated in exact rational arithmetic on the given floats.
 
     Every float is converted to the rational number it stores, so the verdict has no rounding:
     it says whether these exact parameter values satisfy the paper's sufficient conditions.
@@ -115,7 +127,8 @@ class PaperDesign:
 
 
 def design_gain(region: Region) -> PaperDesign:
-    """Algorithm 1, step by step as printed in the paper.
+    """
+    Algorithm 1, step by step as printed in the paper.
 
     With Delta k = 0.9 d, Algorithm 1's k1 lies inside its bounds only if a + 0.9 d > c; some
     regions (hmax = 6, lambda in [1, 3], for one) break that although Corollary 2 holds. There the
@@ -144,7 +157,8 @@ def design_gain(region: Region) -> PaperDesign:
 
 
 def controller(region: Region, gain=()) -> tuple[np.ndarray, np.ndarray]:
-    """The gain in use and the transformation its certificate is taken in.
+    """
+    Return the gain in use and the transformation its certificate is taken in.
 
     With no gain given this is Algorithm 1's design; a given gain keeps Algorithm 1's T for the
     region, the coordinates the paper's certificate is stated in.

@@ -1,4 +1,5 @@
-"""Exact zero-order-hold discretisation and the sampled consensus law.
+"""
+Exact zero-order-hold discretisation and the sampled consensus law.
 
 Every agent moves along each axis as a double integrator (position in m, velocity in m/s,
 input in m/s^2, REP 103 units). The input is held constant between samples, so stepping with
@@ -22,7 +23,8 @@ NANOSECONDS_PER_SECOND = 1_000_000_000
 
 
 def zoh(a: np.ndarray, b: np.ndarray, h) -> tuple[np.ndarray, np.ndarray]:
-    """F(h), G(h) for any (A, B), from one matrix exponential of the augmented [[A, B], [0, 0]] h.
+    """
+    F(h), G(h) for any (A, B), from one matrix exponential of the augmented [[A, B], [0, 0]] h.
 
     ``h`` may be an array; the results then carry its shape in front: (..., n, n) and (..., n, m).
     """
@@ -38,7 +40,7 @@ def zoh(a: np.ndarray, b: np.ndarray, h) -> tuple[np.ndarray, np.ndarray]:
 
 
 def double_integrator_zoh(h) -> tuple[np.ndarray, np.ndarray]:
-    """Closed form of ``zoh`` for the double integrator: F = [[1, h], [0, 1]], G = [[h^2/2], [h]]."""
+    """Return ``zoh`` for the double integrator: F = [[1, h], [0, 1]], G = [[h^2/2], [h]]."""
     h = np.asarray(h, dtype=float)
     one = np.ones_like(h)
     zero = np.zeros_like(h)
@@ -48,7 +50,8 @@ def double_integrator_zoh(h) -> tuple[np.ndarray, np.ndarray]:
 
 
 def step_double_integrator(position, velocity, acceleration, h):
-    """Advance every axis by h seconds under a held acceleration (exact ZOH).
+    """
+    Advance every axis by h seconds under a held acceleration (exact ZOH).
 
     Arrays broadcast: an agent steps its (dimensions,) state with a scalar h, the simulator steps
     (runs, agents, dimensions) with h shaped (runs, 1, 1).
@@ -59,7 +62,8 @@ def step_double_integrator(position, velocity, acceleration, h):
 
 
 def consensus_input(gain, laplacian_rows, position, velocity):
-    """u_i = K sum_j w_ij (x_j(t_k) - x_i(t_k)) = -sum_j L_ij K x_j(t_k), per axis.
+    """
+    u_i = K sum_j w_ij (x_j(t_k) - x_i(t_k)) = -sum_j L_ij K x_j(t_k), per axis.
 
     K = (k_position, k_velocity) is the same for every agent, so the sum is taken once over
     z = k_position p + k_velocity v. The simulator passes the whole Laplacian (runs, N, N) and the
@@ -71,19 +75,24 @@ def consensus_input(gain, laplacian_rows, position, velocity):
 
 
 def linear_consensus_input(gain, laplacian_rows, state):
-    """u_i = -sum_j L_ij K x_j(t_k) for any model: K (m, n), state (..., N, dimensions, n),
-    Laplacian rows (..., R, N); the inputs are (..., R, dimensions, m)."""
+    """
+    Return u_i = -sum_j L_ij K x_j(t_k) for any model.
+
+    K (m, n), state (..., N, dimensions, n), Laplacian rows (..., R, N); the inputs are (..., R,
+    dimensions, m).
+    """
     return -np.einsum("...ij,...jdm->...idm", laplacian_rows, state @ np.asarray(gain).T)
 
 
 def step_linear(state, held_input, f, g):
-    """x(t_k + h) = F(h) x(t_k) + G(h) u per axis: state (..., n), input (..., m), F and G broadcast."""
+    """Return x(t_k + h) = F(h) x(t_k) + G(h) u per axis: state (..., n), input (..., m)."""
     return state @ np.swapaxes(f, -1, -2) + held_input @ np.swapaxes(g, -1, -2)
 
 
 @dataclass(frozen=True)
 class AgentLaw:
-    """What one agent applies: the exact step and the sampled law of its model, state (dimensions, n).
+    """
+    What one agent applies: the exact step and the sampled law of its model, state (dimensions, n).
 
     The double integrator steps with the closed form, as the simulator's fast path does, so that a
     node and ``simulate`` agree to the last bit; other models with ``zoh`` as ``simulate_linear``.
@@ -96,17 +105,25 @@ class AgentLaw:
 
     def step(self, state: np.ndarray, held_input: np.ndarray, h: float) -> np.ndarray:
         if self.double_integrator:
-            return np.stack(step_double_integrator(state[:, 0], state[:, 1], held_input[:, 0], h), axis=-1)
+            return np.stack(
+                step_double_integrator(state[:, 0], state[:, 1], held_input[:, 0], h), axis=-1
+            )
         f, g = zoh(self.a, self.b, h)
         return step_linear(state, held_input, f, g)
 
     def input(self, laplacian_rows: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """The inputs (R, dimensions, m) of the rows' agents from the team's samples (N, dimensions, n)."""
+        """
+        Compute the inputs (R, dimensions, m) of the rows' agents.
+
+        From the team's samples (N, dimensions, n).
+        """
         if self.double_integrator:
-            return consensus_input(self.gain[0], laplacian_rows, states[..., 0], states[..., 1])[..., None]
+            return consensus_input(self.gain[0], laplacian_rows, states[..., 0], states[..., 1])[
+                ..., None
+            ]
         return linear_consensus_input(self.gain, laplacian_rows, states)
 
 
 def seconds(nanoseconds) -> np.ndarray | float:
-    """Sampling intervals travel as whole nanoseconds; the dynamics take seconds."""
+    """Convert whole nanoseconds, as intervals travel, to the seconds the dynamics take."""
     return np.asarray(nanoseconds, dtype=np.int64) / NANOSECONDS_PER_SECOND

@@ -2,7 +2,8 @@
 
 
 class InputError(ValueError):
-    """Bad configuration, command line, topology or message content.
+    """
+    Bad configuration, command line, topology or message content.
 
     The message names the offending key or quantity, its value and the rule it breaks, so that the
     command line can print it as one line and exit with status 2.

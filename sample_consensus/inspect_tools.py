@@ -1,4 +1,5 @@
-"""`topics`, `echo` and `watch`: inspecting a running system without the ros2 CLI.
+"""
+`topics`, `echo` and `watch`: inspecting a running system without the ros2 CLI.
 
 Each opens a private rclpy context in the current ROS_DOMAIN_ID, so they see a system started in
 another terminal with the same domain (and `ROS_AUTOMATIC_DISCOVERY_RANGE`).
@@ -53,13 +54,24 @@ class Inspector:
         rclpy.try_shutdown(context=self.context)
 
     def topics(self, wait: float) -> list[tuple[str, list[str], int, int]]:
-        """(topic, types, publishers, subscribers) once discovery has settled (nothing changed for
-        1 s) or ``wait`` seconds have passed; our own endpoints are not counted."""
+        """
+        List (topic, types, publishers, subscribers) once discovery has settled.
+
+        Settled: nothing changed for 1 s, or ``wait`` seconds have passed; our own endpoints are
+        not counted.
+        """
         deadline, last, stable_since = time.monotonic() + wait, None, time.monotonic()
         while time.monotonic() < deadline:
             self.spin(0.1)
-            now = sorted((name, tuple(types), self.node.count_publishers(name), self.node.count_subscribers(name))
-                         for name, types in self.node.get_topic_names_and_types())
+            now = sorted(
+                (
+                    name,
+                    tuple(types),
+                    self.node.count_publishers(name),
+                    self.node.count_subscribers(name),
+                )
+                for name, types in self.node.get_topic_names_and_types()
+            )
             if now != last:
                 last, stable_since = now, time.monotonic()
             elif now and time.monotonic() - stable_since > 1.0:
@@ -67,8 +79,11 @@ class Inspector:
         return [(name, list(types), pubs, subs) for name, types, pubs, subs in (last or [])]
 
     def types_of(self, topic: str, wait: float) -> list[str]:
-        """The types of ``topic`` once a publisher of it is discovered, or [] after ``wait`` s.
-        Waits for this topic, not for the graph to settle: a late participant may hold it."""
+        """
+        Return the types of ``topic`` once a publisher of it is discovered, or [] after ``wait`` s.
+
+        Waits for this topic, not for the graph to settle: a late participant may hold it.
+        """
         deadline = time.monotonic() + wait
         while self.context.ok() and time.monotonic() < deadline:
             self.spin(0.1)
@@ -79,7 +94,7 @@ class Inspector:
 
 
 def message_type(name: str):
-    """The Python class of 'pkg/msg/Type'."""
+    """Return the Python class of 'pkg/msg/Type'."""
     try:
         package, kind, type_name = name.split("/")
         return getattr(importlib.import_module(f"{package}.{kind}"), type_name)
@@ -88,9 +103,12 @@ def message_type(name: str):
 
 
 def to_plain(value, limit: int | None):
-    """A message as plain dicts and lists, long arrays cut to ``limit`` items (None: all)."""
+    """Return a message as plain dicts and lists, long arrays cut to ``limit`` items."""
     if hasattr(value, "get_fields_and_field_types"):
-        return {field: to_plain(getattr(value, field), limit) for field in value.get_fields_and_field_types()}
+        return {
+            field: to_plain(getattr(value, field), limit)
+            for field in value.get_fields_and_field_types()
+        }
     if isinstance(value, (array, np.ndarray, bytes, list, tuple)):
         items = list(value)
         cut = limit is not None and len(items) > limit
@@ -104,11 +122,18 @@ def to_plain(value, limit: int | None):
 def _reader_qos(inspector: Inspector, topic: str) -> QoSProfile:
     """Reliable if every publisher is, transient-local if every publisher is: matches them all."""
     infos = inspector.node.get_publishers_info_by_topic(topic)
-    reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    reliable = bool(infos) and all(
+        i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos
+    )
+    latched = bool(infos) and all(
+        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def list_topics(wait: float, out=sys.stdout) -> int:
@@ -117,7 +142,9 @@ def list_topics(wait: float, out=sys.stdout) -> int:
         topics = inspector.topics(wait)
         print(f"{'topic':<32} {'type':<36} {'publishers':>10} {'subscribers':>11}", file=out)
         for name, types, publishers, subscribers in topics:
-            print(f"{name:<32} {', '.join(types):<36} {publishers:>10} {subscribers:>11}", file=out)
+            print(
+                f"{name:<32} {', '.join(types):<36} {publishers:>10} {subscribers:>11}", file=out
+            )
         return 0 if topics else 1
     finally:
         inspector.close()
@@ -131,16 +158,25 @@ def echo(topic: str, count: int | None, wait: float, limit: int | None, out=sys.
     try:
         types = inspector.types_of(topic, wait)
         if not types:
-            raise InputError(f"echo: no publisher of {topic} found within {wait:.0f} s in ROS_DOMAIN_ID "
-                             f"{os.environ.get('ROS_DOMAIN_ID', '0')}")
+            raise InputError(
+                f"echo: no publisher of {topic} found within {wait:.0f} s in ROS_DOMAIN_ID "
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')}"
+            )
         received = deque()
-        inspector.node.create_subscription(message_type(types[0]), topic, lambda msg: received.append(msg),
-                                           _reader_qos(inspector, topic))
+        inspector.node.create_subscription(
+            message_type(types[0]),
+            topic,
+            lambda msg: received.append(msg),
+            _reader_qos(inspector, topic),
+        )
         shown = 0
         while inspector.context.ok() and (count is None or shown < count):
             inspector.spin(0.1)
             while received and (count is None or shown < count):
-                print(yaml.safe_dump(to_plain(received.popleft(), limit), sort_keys=False).rstrip(), file=out)
+                print(
+                    yaml.safe_dump(to_plain(received.popleft(), limit), sort_keys=False).rstrip(),
+                    file=out,
+                )
                 print("---", file=out, flush=True)
                 shown += 1
         return 0
@@ -207,19 +243,38 @@ class _TeamView:
 
     def render(self) -> str:
         rates = "  ".join(f"{kind} {len(queue)}/s" for kind, queue in self.arrivals.items())
-        lines = [f"run: {self.phase}    sample: {self.sample}    last topology change: sample {self.last_switch}",
-                 f"message rates: {rates}"]
+        lines = [
+            f"run: {self.phase}    sample: {self.sample}    last topology change: sample "
+            f"{self.last_switch}",
+            f"message rates: {rates}",
+        ]
         if self.last_complete is not None and self.config is not None:
             stamp, states = self.last_complete
             n = self.config.agents
-            team = np.array([self.layout.array(states[i]) for i in range(n)])     # (agents, dimensions, n)
-            lines.append(f"at t = {stamp * 1e-9:.6f} s (sample {self.stamps.get(stamp)}): "
-                         f"disagreement {state_disagreement(team):.3e}   V {state_lyapunov(team, self.transform):.3e}")
-            columns = ["position [m]", "velocity [m/s]"][: team.shape[2]] if self.layout.per_axis else ["state, axis by axis"]
+            team = np.array(
+                [self.layout.array(states[i]) for i in range(n)]
+            )  # (agents, dimensions, n)
+            lines.append(
+                f"at t = {stamp * 1e-9:.6f} s (sample {self.stamps.get(stamp)}): "
+                f"disagreement {state_disagreement(team):.3e}   V "
+                f"{state_lyapunov(team, self.transform):.3e}"
+            )
+            columns = (
+                ["position [m]", "velocity [m/s]"][: team.shape[2]]
+                if self.layout.per_axis
+                else ["state, axis by axis"]
+            )
             lines.append(f"{'agent':>8}" + "".join(f" {column:>30}" for column in columns))
             for i in range(min(n, 20)):
-                cells = [team[i, :, c] for c in range(len(columns))] if self.layout.per_axis else [team[i].ravel()]
-                lines.append(f"{i:>8}" + "".join(f" {np.array2string(cell, precision=4):>30}" for cell in cells))
+                cells = (
+                    [team[i, :, c] for c in range(len(columns))]
+                    if self.layout.per_axis
+                    else [team[i].ravel()]
+                )
+                lines.append(
+                    f"{i:>8}"
+                    + "".join(f" {np.array2string(cell, precision=4):>30}" for cell in cells)
+                )
             if n > 20:
                 lines.append(f"... {n - 20} more agents")
         return "\n".join(lines)
@@ -234,11 +289,21 @@ def watch(duration: float | None, interval: float, plain: bool, out=sys.stdout) 
     inspector = Inspector()
     node = inspector.node
     try:
-        node.create_subscription(DiagnosticStatus, protocol.RUN_STATUS_TOPIC, view.on_run_status, protocol.LATCHED_QOS)
-        node.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, view.on_sample, protocol.STREAM_READER_QOS)
-        node.create_subscription(JointState, protocol.STATES_TOPIC, view.on_state, protocol.STREAM_READER_QOS)
-        node.create_subscription(Image, protocol.TOPOLOGY_TOPIC, lambda msg: view.arrived("topology"),
-                                 protocol.TOPOLOGY_READER_QOS)
+        node.create_subscription(
+            DiagnosticStatus, protocol.RUN_STATUS_TOPIC, view.on_run_status, protocol.LATCHED_QOS
+        )
+        node.create_subscription(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, view.on_sample, protocol.STREAM_READER_QOS
+        )
+        node.create_subscription(
+            JointState, protocol.STATES_TOPIC, view.on_state, protocol.STREAM_READER_QOS
+        )
+        node.create_subscription(
+            Image,
+            protocol.TOPOLOGY_TOPIC,
+            lambda msg: view.arrived("topology"),
+            protocol.TOPOLOGY_READER_QOS,
+        )
         start = time.monotonic()
         while inspector.context.ok() and (duration is None or time.monotonic() - start < duration):
             inspector.spin(interval)

@@ -1,4 +1,5 @@
-"""Process launcher for `sample-consensus run`: a supervisor and the agents as separate processes.
+"""
+Process launcher for `sample-consensus run`: a supervisor and the agents as separate processes.
 
 Every child is started from the package's node entry points, in its own session so that a Ctrl-C
 reaches the launcher, which then ends each child by its PID (SIGINT, then SIGTERM, then SIGKILL
@@ -25,7 +26,13 @@ import yaml
 
 from .config import ExperimentConfig
 from .errors import InputError
-from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT, SUPERVISOR_TIMEOUT
+from .lockstep import (
+    AGENT_TIMEOUT,
+    LOSS_POLICIES,
+    NOT_READY,
+    SUPERVISOR_START_TIMEOUT,
+    SUPERVISOR_TIMEOUT,
+)
 
 
 @dataclass
@@ -52,16 +59,18 @@ class RunOptions:
     discovery_range: str = "LOCALHOST"
     start_timeout: float = SUPERVISOR_START_TIMEOUT
     progress: object = None              # callable(dict) for each progress line
-    record: Path | None = None           # bag folder: also run a recorder, which sample 0 waits for
+    record: Path | None = None  # bag folder: also run a recorder, which sample 0 waits for
     on_agent_loss: str = LOSS_POLICIES[0]
     agent_timeout: float = AGENT_TIMEOUT
     supervisor_timeout: float = SUPERVISOR_TIMEOUT
     agent_ids: list | None = None        # the agents this host runs (None: all)
     supervisor: bool = True              # whether this host runs the supervisor
-    static_peers: str | None = None      # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
+    static_peers: str | None = (
+        None  # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
+    )
     transport: str = "default"           # or "udp": no shared memory (hosts, network namespaces)
     extra_env: dict = field(default_factory=dict)
-    namespace: str | None = None         # pattern of each agent process's namespace, e.g. robot_{i}
+    namespace: str | None = None  # pattern of each agent process's namespace, e.g. robot_{i}
     agent_ros_args: list = field(default_factory=list)  # more --ros-args for every agent process
 
 
@@ -72,9 +81,12 @@ DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "sample_consensus_domains"
 
 
 def reserve_domain_id():
-    """(id, lock): a ROS domain id of 1..100 (valid for Fast DDS's default port mapping) that no
-    other run or test session of this package on this host holds, and the open lock file that
-    holds it until it is closed or the process ends (the kernel releases it even after SIGKILL).
+    """
+    Reserve a ROS domain id of its own: (id, lock).
+
+    An id of 1..100 (valid for Fast DDS's default port mapping) that no other run or test session
+    of this package on this host holds, and the open lock file that holds it until it is closed or
+    the process ends (the kernel releases it even after SIGKILL).
 
     A random id alone collided between runs started in parallel, which then read each other's
     messages (a recorder once recorded another run's samples).
@@ -88,7 +100,9 @@ def reserve_domain_id():
             lock.close()
             continue
         return candidate, lock
-    raise InputError(f"every ROS domain id 1..100 is held by another run on this host (locks in {DOMAIN_LOCKS})")
+    raise InputError(
+        f"every ROS domain id 1..100 is held by another run on this host (locks in {DOMAIN_LOCKS})"
+    )
 
 
 def discovery_profile(transport: str = "default") -> Path:
@@ -102,27 +116,38 @@ def child_environment(options: RunOptions, domain_id: int) -> dict:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
     if options.static_peers:
         env["ROS_STATIC_PEERS"] = options.static_peers
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport)))  # Fast DDS 2.x
+    env.setdefault(
+        "FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport))
+    )  # Fast DDS 2.x
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
 
 def write_params(config: ExperimentConfig, path: Path) -> None:
-    """The effective experiment (file plus overrides) as one parameter file for every process."""
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": config.ros_parameters()}}, sort_keys=False))
+    """Write the effective experiment (file plus overrides) as one parameter file."""
+    path.write_text(
+        yaml.safe_dump({"/**": {"ros__parameters": config.ros_parameters()}}, sort_keys=False)
+    )
 
 
 def agent_namespace(pattern: str, first_id: int) -> str:
-    """The absolute namespace ``pattern`` gives the process whose first agent is ``first_id``
-    (``{i}`` stands for it), or InputError if it is not a valid ROS namespace."""
+    """
+    Return the absolute namespace of the process whose first agent is ``first_id``.
+
+    ``{i}`` in ``pattern`` stands for it; InputError if it is not a valid ROS namespace.
+    """
     try:
         namespace = "/" + pattern.format(i=first_id).strip("/")
     except (KeyError, IndexError, ValueError) as error:
-        raise InputError(f"namespace: {pattern[:80]!r} is not a pattern with {{i}} only ({error})") from None
+        raise InputError(
+            f"namespace: {pattern[:80]!r} is not a pattern with {{i}} only ({error})"
+        ) from None
     if not NAMESPACE.fullmatch(namespace):
-        raise InputError(f"namespace: {namespace[:80]!r} is not a ROS namespace (names of letters, digits "
-                         f"and _, not starting with a digit, separated by /)")
+        raise InputError(
+            f"namespace: {namespace[:80]!r} is not a ROS namespace (names of letters, digits "
+            f"and _, not starting with a digit, separated by /)"
+        )
     return namespace
 
 
@@ -164,7 +189,8 @@ def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
 
 
 def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
-    """Fast DDS segments and locks that no running process has open or mapped.
+    """
+    Fast DDS segments and locks that no running process has open or mapped.
 
     A process killed with SIGKILL cannot remove its shared-memory segments; Fast DDS leaves them
     in /dev/shm. One that no process maps or holds open is garbage and safe to delete.
@@ -179,20 +205,31 @@ def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
         if not proc.name.isdigit():
             continue
         try:
-            in_use.update(line.split(maxsplit=5)[-1].strip() for line in (proc / "maps").read_text().splitlines()
-                          if str(root) in line)
+            in_use.update(
+                line.split(maxsplit=5)[-1].strip()
+                for line in (proc / "maps").read_text().splitlines()
+                if str(root) in line
+            )
             for fd in (proc / "fd").iterdir():
                 target = os.readlink(fd)
                 if target.startswith(str(root)):
                     in_use.add(target)
         except OSError:
             continue
-    return sorted(p for p in candidates if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use))
+    return sorted(
+        p
+        for p in candidates
+        if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use)
+    )
 
 
 def wait_until_started(out: Path, timeout: float = 60.0) -> None:
-    """Until the supervisor of the run writing into ``out`` has started sample 0 (its log says
-    so); TimeoutError after ``timeout`` s. For tests and benchmarks that act on a running team."""
+    """
+    Wait until the supervisor of the run writing into ``out`` has started sample 0.
+
+    Its log says so; TimeoutError after ``timeout`` s. For tests and benchmarks that act on a
+    running team.
+    """
     log = out / "logs" / "supervisor.log"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -203,13 +240,18 @@ def wait_until_started(out: Path, timeout: float = 60.0) -> None:
 
 
 def processes_mentioning(text: str) -> list[int]:
-    """PIDs (not this one) whose command line contains ``text``: every child of a run names its
-    params file, so a run's folder finds all of its processes."""
+    """
+    Return the PIDs (not this one) whose command line contains ``text``.
+
+    Every child of a run names its params file, so a run's folder finds all of its processes.
+    """
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and int(entry.name) != os.getpid():
             try:
-                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                cmdline = (
+                    (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                )
             except OSError:
                 continue
             if text in cmdline:
@@ -244,7 +286,8 @@ START_ATTEMPTS = 2
 
 
 def run(config: ExperimentConfig, options: RunOptions) -> dict:
-    """Run the distributed experiment; returns the summary. Raises RuntimeError on failure.
+    """
+    Run the distributed experiment; returns the summary. Raises RuntimeError on failure.
 
     A start that fails because discovery did not complete is retried (START_ATTEMPTS in all),
     with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons.
@@ -252,16 +295,25 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     if options.namespace:
         agent_namespace(options.namespace, 0)   # refused before any process starts
     failed_starts = []
-    domain_id, lock = (options.domain_id, None) if options.domain_id is not None else reserve_domain_id()
+    domain_id, lock = (
+        (options.domain_id, None) if options.domain_id is not None else reserve_domain_id()
+    )
     try:
         for attempt in range(1, START_ATTEMPTS + 1):
             summary, failure = _run_once(config, options, domain_id)
             reason = str(summary.get("reason", ""))
-            never_started = summary.get("outcome") == "aborted" and summary.get("samples") == 0 and NOT_READY in reason
+            never_started = (
+                summary.get("outcome") == "aborted"
+                and summary.get("samples") == 0
+                and NOT_READY in reason
+            )
             if not never_started or attempt == START_ATTEMPTS:
                 break
             failed_starts.append(reason)
-            print(f"sample-consensus: the start failed ({reason}); starting every process again", file=sys.stderr)
+            print(
+                f"sample-consensus: the start failed ({reason}); starting every process again",
+                file=sys.stderr,
+            )
     finally:
         if lock is not None:
             lock.close()
@@ -273,7 +325,9 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     return summary
 
 
-def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> tuple[dict, str | None]:
+def _run_once(
+    config: ExperimentConfig, options: RunOptions, domain_id: int
+) -> tuple[dict, str | None]:
     """One start of every process, to the end; (summary, failure or None)."""
     out = options.out
     logs = out / "logs"
@@ -285,8 +339,10 @@ def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> 
     env = child_environment(options, domain_id)
     python = [sys.executable, "-m"]
     ros_args = ["--ros-args", "--params-file", str(params)]
-    groups = agent_groups(options.agent_ids if options.agent_ids is not None else list(range(config.agents)),
-                          options.agents_per_process)
+    groups = agent_groups(
+        options.agent_ids if options.agent_ids is not None else list(range(config.agents)),
+        options.agents_per_process,
+    )
 
     started = time.monotonic()
     children: list[Child] = []
@@ -294,29 +350,80 @@ def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> 
     try:
         observers = []
         if options.record is not None:
-            children.append(_start("recorder", [*python, "sample_consensus.recorder", "--ros-args",
-                                                "-p", f"bag:={Path(options.record).resolve()}"], env, logs))
+            children.append(
+                _start(
+                    "recorder",
+                    [
+                        *python,
+                        "sample_consensus.recorder",
+                        "--ros-args",
+                        "-p",
+                        f"bag:={Path(options.record).resolve()}",
+                    ],
+                    env,
+                    logs,
+                )
+            )
             observers = ["-p", "observers:=[recorder]"]
         supervisor = None
         if options.supervisor:
-            supervisor = _start("supervisor", [*python, "sample_consensus.supervisor", *ros_args,
-                                               "-p", f"out_dir:={out.resolve()}", "-p", f"paced:={str(options.paced).lower()}",
-                                               "-p", f"time_scale:={float(options.time_scale)}",
-                                               "-p", f"start_timeout:={float(options.start_timeout)}",
-                                               "-p", f"on_agent_loss:={options.on_agent_loss}",
-                                               "-p", f"agent_timeout:={float(options.agent_timeout)}", *observers],
-                                env, logs, stdout=subprocess.PIPE)
+            supervisor = _start(
+                "supervisor",
+                [
+                    *python,
+                    "sample_consensus.supervisor",
+                    *ros_args,
+                    "-p",
+                    f"out_dir:={out.resolve()}",
+                    "-p",
+                    f"paced:={str(options.paced).lower()}",
+                    "-p",
+                    f"time_scale:={float(options.time_scale)}",
+                    "-p",
+                    f"start_timeout:={float(options.start_timeout)}",
+                    "-p",
+                    f"on_agent_loss:={options.on_agent_loss}",
+                    "-p",
+                    f"agent_timeout:={float(options.agent_timeout)}",
+                    *observers,
+                ],
+                env,
+                logs,
+                stdout=subprocess.PIPE,
+            )
             children.append(supervisor)
-            reader = threading.Thread(target=_read_progress, args=(supervisor.process.stdout, options.progress),
-                                      daemon=True)
+            reader = threading.Thread(
+                target=_read_progress,
+                args=(supervisor.process.stdout, options.progress),
+                daemon=True,
+            )
             reader.start()
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
-            placed = ["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"] if options.namespace else []
-            children.append(_start(name, [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
-                                          "-p", f"supervisor_timeout:={float(options.supervisor_timeout)}",
-                                          *placed, *options.agent_ros_args],
-                                   env, logs, agent_ids=ids))
+            placed = (
+                ["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"]
+                if options.namespace
+                else []
+            )
+            children.append(
+                _start(
+                    name,
+                    [
+                        *python,
+                        "sample_consensus.agent",
+                        "--ids",
+                        ",".join(map(str, ids)),
+                        *ros_args,
+                        "-p",
+                        f"supervisor_timeout:={float(options.supervisor_timeout)}",
+                        *placed,
+                        *options.agent_ros_args,
+                    ],
+                    env,
+                    logs,
+                    agent_ids=ids,
+                )
+            )
         failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:
         killed = stop_children(children)
@@ -329,21 +436,32 @@ def _run_once(config: ExperimentConfig, options: RunOptions, domain_id: int) -> 
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
     else:  # no supervisor here (it runs on another host), or it never wrote a report
-        summary = {"outcome": "agents finished" if failure is None and not options.supervisor else "failed",
-                   "agents": {c.name: c.process.returncode for c in children if c.agent_ids}}
+        summary = {
+            "outcome": (
+                "agents finished" if failure is None and not options.supervisor else "failed"
+            ),
+            "agents": {c.name: c.process.returncode for c in children if c.agent_ids},
+        }
     summary["launcher"] = {
-        "processes": len(children), "agents_per_process": options.agents_per_process, "domain_id": domain_id,
-        "discovery_range": options.discovery_range, "total_wall_time_s": time.monotonic() - started,
-        "killed": killed, "left_running": leftover,
+        "processes": len(children),
+        "agents_per_process": options.agents_per_process,
+        "domain_id": domain_id,
+        "discovery_range": options.discovery_range,
+        "total_wall_time_s": time.monotonic() - started,
+        "killed": killed,
+        "left_running": leftover,
     }
     return summary, failure
 
 
 def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,
                       summary_path: Path) -> str | None:
-    """The supervisor decides the run (it detects lost agents itself, on any host); then every
-    other child (agents in the team, a recorder) must end by itself. Returns the failure, or None.
-    Without a supervisor on this host, the agents end on its final status or on its silence."""
+    """
+    Wait for the supervisor to decide the run (it detects lost agents itself, on any host).
+
+    Then every other child (agents in the team, a recorder) must end by itself. Returns the
+    failure, or None.
+    """
     others = [c for c in children if c is not supervisor]
     if supervisor is not None:
         while supervisor.process.poll() is None:
@@ -357,11 +475,16 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
     else:
         while any(c.process.poll() is None for c in others):
             time.sleep(0.05)
-    lost = set(json.loads(summary_path.read_text()).get("lost_agents", [])) if summary_path.exists() else set()
+    lost = (
+        set(json.loads(summary_path.read_text()).get("lost_agents", []))
+        if summary_path.exists()
+        else set()
+    )
     for child in others:
         code = child.process.poll()
         if code is None:
-            return f"{child.name} still running {options.supervisor_timeout + 10:.0f} s after the run finished"
+            return (f"{child.name} still running {options.supervisor_timeout + 10:.0f} s "
+                    "after the run finished")
         if code != 0 and not set(child.agent_ids) & lost:
             return f"{child.name} exited with {code}: {child.tail()}"
     return None
@@ -369,7 +492,8 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
 
 def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path | None = None,
                    guests=None, **supervisor_parameters):
-    """The whole team and the supervisor (and a recorder into ``record``) as nodes of one process.
+    """
+    Run the team and the supervisor (and a recorder into ``record``) as nodes of one process.
 
     ``guests(context)`` may add nodes of its own (the tests' hostile publishers). Returns the
     finished SupervisorNode (its report and trajectories); raises TimeoutError when the run does
@@ -392,7 +516,9 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path
         extra = [Parameter(name, value=value) for name, value in supervisor_parameters.items()]
         recorder = None
         if record is not None:
-            recorder = RecorderNode(context=context, parameter_overrides=[Parameter("bag", value=str(record))])
+            recorder = RecorderNode(
+                context=context, parameter_overrides=[Parameter("bag", value=str(record))]
+            )
             nodes.append(recorder)
             extra.append(Parameter("observers", value=["recorder"]))
         supervisor = SupervisorNode(context=context, parameter_overrides=overrides + extra)
@@ -404,11 +530,16 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path
         deadline = time.monotonic() + timeout
 
         def finished() -> bool:
-            return (supervisor.done and (recorder is None or recorder.done)) or time.monotonic() > deadline
+            return (
+                supervisor.done and (recorder is None or recorder.done)
+            ) or time.monotonic() > deadline
 
         run_nodes(nodes, context, finished)
         if not supervisor.done:
-            raise TimeoutError(f"in-process run did not finish within {timeout} s (at sample {supervisor.machine.k})")
+            raise TimeoutError(
+                f"in-process run did not finish within {timeout} s (at sample "
+                f"{supervisor.machine.k})"
+            )
         return supervisor
     finally:
         for node in nodes:

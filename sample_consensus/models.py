@@ -1,4 +1,5 @@
-"""Agent dynamics (A, B) per axis: the double integrator of the paper, and other linear models.
+"""
+Agent dynamics (A, B) per axis: the double integrator of the paper, and other linear models.
 
 Theorems 1 and 2 of the paper hold for any stabilisable (A, B); only the explicit design
 (Algorithm 1) and the node layer are specific to the double integrator.
@@ -11,13 +12,23 @@ import numpy as np
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
 from .errors import InputError
 
-MODELS = ("double_integrator", "single_integrator", "damped_double_integrator", "vehicle", "custom")
+MODELS = (
+    "double_integrator",
+    "single_integrator",
+    "damped_double_integrator",
+    "vehicle",
+    "custom",
+)
 
 
 def model_matrices(name: str, damping: float = 0.5, time_constant: float = 0.5, a=None, b=None):
-    """(A, B) of a named model. ``damping`` (1/s) for the damped double integrator, ``time_constant``
-    (s) of the vehicle's first-order actuator (state: position, velocity, acceleration), and A, B
-    themselves for ``custom``."""
+    """
+    Return (A, B) of a named model.
+
+    ``damping`` (1/s) for the damped double integrator, ``time_constant`` (s) of the vehicle's
+    first-order actuator (state: position, velocity, acceleration), and A, B themselves for
+    ``custom``.
+    """
     if name == "double_integrator":
         return DOUBLE_INTEGRATOR_A.copy(), DOUBLE_INTEGRATOR_B.copy()
     if name == "single_integrator":
@@ -35,7 +46,7 @@ def model_matrices(name: str, damping: float = 0.5, time_constant: float = 0.5, 
 
 
 def check_system(a, b):
-    """A (n x n) and B (n x m), finite; (A, B) must be stabilisable for consensus to be possible."""
+    """Check A (n x n) and B (n x m): finite, and (A, B) stabilisable, as consensus needs."""
     try:
         a, b = np.atleast_2d(np.asarray(a, dtype=float)), np.asarray(b, dtype=float)
     except (TypeError, ValueError):
@@ -48,10 +59,17 @@ def check_system(a, b):
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise InputError("A, B: must be finite")
     for eigenvalue in np.linalg.eigvals(a):
-        if eigenvalue.real >= 0 and np.linalg.matrix_rank(np.hstack([a - eigenvalue * np.eye(n), b]), tol=1e-9) < n:
-            raise InputError(f"A, B: not stabilisable (the mode at {eigenvalue:.3g} is uncontrollable)")
+        if (
+            eigenvalue.real >= 0
+            and np.linalg.matrix_rank(np.hstack([a - eigenvalue * np.eye(n), b]), tol=1e-9) < n
+        ):
+            raise InputError(
+                f"A, B: not stabilisable (the mode at {eigenvalue:.3g} is uncontrollable)"
+            )
     return a, b
 
 
 def is_double_integrator(a, b) -> bool:
-    return np.array_equal(np.asarray(a), DOUBLE_INTEGRATOR_A) and np.array_equal(np.asarray(b), DOUBLE_INTEGRATOR_B)
+    return np.array_equal(np.asarray(a), DOUBLE_INTEGRATOR_A) and np.array_equal(
+        np.asarray(b), DOUBLE_INTEGRATOR_B
+    )

@@ -1,4 +1,5 @@
-"""Separate network stacks on one machine: hosts in network namespaces, routed through one more.
+"""
+Separate network stacks on one machine: hosts in network namespaces, routed through one more.
 
 For the multi-host test and benchmark (root and iproute2 needed; nothing here touches any
 other network).
@@ -15,7 +16,9 @@ import subprocess
 
 
 def _ip(*args, namespace=None, check=True):
-    command = ["ip", *args] if namespace is None else ["ip", "netns", "exec", namespace, "ip", *args]
+    command = (
+        ["ip", *args] if namespace is None else ["ip", "netns", "exec", namespace, "ip", *args]
+    )
     return subprocess.run(command, capture_output=True, text=True, timeout=30, check=check)
 
 
@@ -23,7 +26,9 @@ def namespaces_supported() -> str | None:
     """None if this process may create network namespaces, else why not."""
     name = f"sc_probe_{os.getpid()}"
     try:
-        probe = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True, timeout=30)
+        probe = subprocess.run(
+            ["ip", "netns", "add", name], capture_output=True, text=True, timeout=30
+        )
     except (OSError, subprocess.TimeoutExpired) as error:
         return f"ip netns unavailable: {error}"
     if probe.returncode != 0:
@@ -34,7 +39,7 @@ def namespaces_supported() -> str | None:
 
 @contextlib.contextmanager
 def routed_hosts(count: int, prefix: str):
-    """Yields [(namespace, address)] for ``count`` hosts; removes every namespace it made."""
+    """Yield [(namespace, address)] for ``count`` hosts; remove every namespace it made."""
     router = f"{prefix}_r"
     hosts = [(f"{prefix}_{i}", f"10.231.{i + 1}.2") for i in range(count)]
     made = []
@@ -47,7 +52,20 @@ def routed_hosts(count: int, prefix: str):
                        check=True, capture_output=True, timeout=30)
         for i, (namespace, address) in enumerate(hosts):
             host_end, router_end = f"{prefix[:6]}h{i}", f"{prefix[:6]}r{i}"
-            _ip("link", "add", host_end, "netns", namespace, "type", "veth", "peer", "name", router_end, "netns", router)
+            _ip(
+                "link",
+                "add",
+                host_end,
+                "netns",
+                namespace,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                router_end,
+                "netns",
+                router,
+            )
             _ip("addr", "add", f"{address}/24", "dev", host_end, namespace=namespace)
             _ip("addr", "add", f"10.231.{i + 1}.1/24", "dev", router_end, namespace=router)
             _ip("link", "set", host_end, "up", namespace=namespace)

@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 
 def disagreement_figure(disagreement: np.ndarray, gain, path: str | Path, title: str = "") -> None:
-    """max_ij |x_i(t_k) - x_j(t_k)| against k for every run, log scale (the paper's Figures 1-2)."""
+    """Plot max_ij |x_i(t_k) - x_j(t_k)| against k for every run, log scale (Figures 1-2)."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
     k = np.arange(disagreement.shape[1])
     for run in disagreement:
@@ -26,7 +26,9 @@ def disagreement_figure(disagreement: np.ndarray, gain, path: str | Path, title:
     plt.close(fig)
 
 
-def heatmap_figure(hs: np.ndarray, lams: np.ndarray, values: np.ndarray, path: str | Path, title: str) -> None:
+def heatmap_figure(
+    hs: np.ndarray, lams: np.ndarray, values: np.ndarray, path: str | Path, title: str
+) -> None:
     """sigma_max(T^-1 S(h, lambda) T) over the region; the contour at 1 would mark a failure."""
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
     mesh = ax.pcolormesh(hs, lams, values, shading="auto", cmap="viridis")
@@ -61,7 +63,9 @@ def recorded_run_figure(stamps_ns: np.ndarray, position: np.ndarray, disagreemen
     else:
         for agent in range(position.shape[1]):
             axes[2].plot(position[:, agent, 0], position[:, agent, 1], linewidth=0.8)
-            axes[2].plot(position[0, agent, 0], position[0, agent, 1], "o", markersize=3, color="gray")
+            axes[2].plot(
+                position[0, agent, 0], position[0, agent, 1], "o", markersize=3, color="gray"
+            )
         axes[2].set_xlabel("x [m]")
         axes[2].set_ylabel("y [m]")
         axes[2].set_aspect("equal", adjustable="datalim")
@@ -79,7 +83,13 @@ def lyapunov_figure(lyapunov: np.ndarray, t: np.ndarray, rate: float, path: str 
     for run_t, run_v in zip(t, lyapunov, strict=True):
         ax.semilogy(run_t, run_v / run_v[0], linewidth=0.6, alpha=0.6)
     span = np.linspace(0.0, t.max(), 200)
-    ax.semilogy(span, np.exp(-rate * span), "k--", linewidth=1.5, label=rf"certified bound $e^{{-{rate:.4g} t}}$")
+    ax.semilogy(
+        span,
+        np.exp(-rate * span),
+        "k--",
+        linewidth=1.5,
+        label=rf"certified bound $e^{{-{rate:.4g} t}}$",
+    )
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$V(x(t_k)) / V(x(0))$")
     ax.legend()

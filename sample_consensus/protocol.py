@@ -1,4 +1,5 @@
-"""Topics, QoS and the mapping between core values and standard ROS 2 messages.
+"""
+Topics, QoS and the mapping between core values and standard ROS 2 messages.
 
 No custom messages can be built here, so every topic uses a standard type a plain ROS 2 install
 can echo. Instants travel as whole nanoseconds, so h_k = t_{k+1} - t_k is exact on both sides.
@@ -45,8 +46,18 @@ from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
 from .cdr import decode_joint_state
 from .errors import InputError
-from .lockstep import (AGENT_STATUS_TOPIC, RUN_STATUS_TOPIC, SAMPLE_TOPIC, STATES_TOPIC,  # noqa: F401
-                       TOPOLOGY_TOPIC, Level, Report, RunStatus, agent_index, agent_name)
+from .lockstep import (
+    AGENT_STATUS_TOPIC,
+    RUN_STATUS_TOPIC,
+    SAMPLE_TOPIC,
+    STATES_TOPIC,  # noqa: F401
+    TOPOLOGY_TOPIC,
+    Level,
+    Report,
+    RunStatus,
+    agent_index,
+    agent_name,
+)
 from .state_layout import StateLayout
 
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
@@ -55,21 +66,42 @@ SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 #: every reader within a couple of samples of every writer, so none is overwritten undelivered).
 #: Volatile because transient-local cost about 30% of the distributed rate here; the start is
 #: gated on discovery instead, on both sides of every match (see AgentHost and SupervisorNode).
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=64,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: Their readers keep everything: one reader takes the states of all N agents of a sample.
-STREAM_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+STREAM_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: Topologies are rare and a late subscriber wants the one in force: transient-local.
-TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-TOPOLOGY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPOLOGY_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=64,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+TOPOLOGY_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 #: Readers of a latched topic with many writers keep every writer's last message.
-LATCHED_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 #: Every topic of the system: (name, message type, writers' QoS, readers' QoS), for tools that
@@ -102,8 +134,12 @@ def nanoseconds(time: Time) -> int:
 # --- sample -----------------------------------------------------------------------------------
 
 def sample_message(k: int, stamp_ns: int, topology_id: int) -> UInt64MultiArray:
-    """Sample k at t_k with the topology in force. The same k and t_k again with another topology
-    id re-issues the sample: agents recompute u_k with the new topology (an agent was dropped)."""
+    """
+    Sample k at t_k with the topology in force.
+
+    The same k and t_k again with another topology id re-issues the sample: agents recompute u_k
+    with the new topology (an agent was dropped).
+    """
     msg = UInt64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=SAMPLE_FIELDS, size=3, stride=3)]
     msg.data = [int(k), int(stamp_ns), int(topology_id)]
@@ -123,7 +159,8 @@ TOPOLOGY_FRAME = "topology/"
 
 
 def topology_message(weights: np.ndarray, effective_ns: int, topology_id: int) -> Image:
-    """The adjacency matrix as a one-channel float64 image: row i is agent i's weights.
+    """
+    Return the adjacency matrix as a one-channel float64 image: row i is agent i's weights.
 
     ``header.stamp`` is the instant it takes effect, ``header.frame_id`` "topology/<id>", the id
     the samples name. An agent with no edge (a zero row) has been dropped from the team.
@@ -145,9 +182,15 @@ def decode_topology(msg: Image, agents: int) -> tuple[int, int, np.ndarray]:
     frame = msg.header.frame_id
     if not frame.startswith(TOPOLOGY_FRAME) or not frame[len(TOPOLOGY_FRAME):].isdigit():
         raise InputError(f"topology: frame_id {frame!r} is not 'topology/<id>'")
-    if msg.encoding != "64FC1" or msg.height != agents or msg.width != agents or msg.step != 8 * agents:
+    if (
+        msg.encoding != "64FC1"
+        or msg.height != agents
+        or msg.width != agents
+        or msg.step != 8 * agents
+    ):
         raise InputError(
-            f"topology: expected a {agents}x{agents} 64FC1 image, got {msg.height}x{msg.width} {msg.encoding!r}"
+            f"topology: expected a {agents}x{agents} 64FC1 image, got {msg.height}x{msg.width} "
+            f"{msg.encoding!r}"
         )
     data = bytes(msg.data)
     if len(data) != 8 * agents * agents:
@@ -159,10 +202,16 @@ def decode_topology(msg: Image, agents: int) -> tuple[int, int, np.ndarray]:
 
 # --- agent state ------------------------------------------------------------------------------
 
-def state_message(index: int, stamp_ns: int, state: np.ndarray, held_input: np.ndarray, layout: StateLayout) -> JointState:
-    """Agent ``index``'s sample at t_k, state (dimensions, n) and held input (dimensions, m), in
-    the joints of ``layout`` (state_layout.py): for the double integrator one joint per axis with
-    position, velocity, and as effort the acceleration held over [t_{k-1}, t_k)."""
+
+def state_message(
+    index: int, stamp_ns: int, state: np.ndarray, held_input: np.ndarray, layout: StateLayout
+) -> JointState:
+    """
+    Encode agent ``index``'s sample at t_k in the joints of ``layout`` (state_layout.py).
+
+    State (dimensions, n) and held input (dimensions, m): for the double integrator one joint per
+    axis with position, velocity, and as effort the acceleration held over [t_{k-1}, t_k).
+    """
     msg = JointState()
     msg.header.stamp = stamp(stamp_ns)
     msg.header.frame_id = agent_name(index)
@@ -173,17 +222,34 @@ def state_message(index: int, stamp_ns: int, state: np.ndarray, held_input: np.n
 
 def decode_state(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, int, list]:
     """(agent index, stamp ns, flat state values), or InputError saying what is wrong."""
-    return _checked_state(msg.header.frame_id, nanoseconds(msg.header.stamp), msg.position, msg.velocity, agents, layout)
+    return _checked_state(
+        msg.header.frame_id,
+        nanoseconds(msg.header.stamp),
+        msg.position,
+        msg.velocity,
+        agents,
+        layout,
+    )
 
 
-def decode_serialized_state(data: bytes, agents: int, layout: StateLayout) -> tuple[int, int, list]:
-    """``decode_state`` of a state taken as bytes (a subscription with raw=True): the agents and
-    the supervisor read every state of every sample, and skip building a message object."""
+def decode_serialized_state(
+    data: bytes, agents: int, layout: StateLayout
+) -> tuple[int, int, list]:
+    """
+    Decode a state taken as bytes (a subscription with raw=True), as ``decode_state``.
+
+    The agents and the supervisor read every state of every sample, and skip building a message
+    object.
+    """
     fields = decode_joint_state(data)
-    return _checked_state(fields.frame_id, fields.stamp_ns, fields.position, fields.velocity, agents, layout)
+    return _checked_state(
+        fields.frame_id, fields.stamp_ns, fields.position, fields.velocity, agents, layout
+    )
 
 
-def _checked_state(frame: str, stamp_ns: int, position, velocity, agents: int, layout: StateLayout):
+def _checked_state(
+    frame: str, stamp_ns: int, position, velocity, agents: int, layout: StateLayout
+):
     index = agent_index(frame, agents)
     if index is None:
         raise InputError(f"state: frame_id {frame!r} is not an agent of a team of {agents}")
@@ -197,8 +263,11 @@ def _checked_state(frame: str, stamp_ns: int, position, velocity, agents: int, l
 
 
 class LogLimiter:
-    """Whether to log a refused message of some cause now: at most once a second per cause, so
-    that a flood of bad messages does not flood the log (the machines count every one)."""
+    """
+    Tell whether to log a refused message of some cause now: at most once a second per cause.
+
+    A flood of bad messages does not flood the log (the machines count every one).
+    """
 
     def __init__(self):
         self._logged: dict[str, float] = {}
@@ -225,9 +294,13 @@ def log(logger, level: str, text: str) -> None:
 
 def status_message(name: str, message: str, level: bytes = DiagnosticStatus.OK, *, node: str = "",
                    **values) -> DiagnosticStatus:
-    """A status of ``name``, the protocol's identity of the sender (agent_3, agent_host_0, recorder),
-    published by the node whose fully qualified name is ``node``: a renamed or namespaced node
-    keeps its identity, and the supervisor learns which graph node speaks for it."""
+    """
+    Make a status of ``name``, the protocol's identity of the sender.
+
+    The identity is agent_3, agent_host_0 or recorder; the status is published by the node whose
+    fully qualified name is ``node``: a renamed or namespaced node keeps its identity, and the
+    supervisor learns which graph node speaks for it.
+    """
     msg = DiagnosticStatus()
     msg.level = level
     msg.name = name
@@ -242,42 +315,59 @@ def status_values(msg: DiagnosticStatus) -> dict[str, str]:
 
 
 def status_level(msg: DiagnosticStatus) -> Level | None:
-    """The level of a received status, None for a value that is no level."""
-    value = int.from_bytes(bytes(msg.level), "little") if isinstance(msg.level, bytes) else int(msg.level)
+    """Return the level of a received status, None for a value that is no level."""
+    value = (
+        int.from_bytes(bytes(msg.level), "little")
+        if isinstance(msg.level, bytes)
+        else int(msg.level)
+    )
     return Level(value) if value in iter(Level) else None
 
 
 def report_message(name: str, report: Report, node: str = "") -> DiagnosticStatus:
-    """An agent's or an agent process's Report as published on the agent status topic."""
-    return status_message(name, report.message, bytes([int(report.level)]), node=node, **dict(report.values))
+    """Make an agent's or an agent process's Report into an agent status message."""
+    return status_message(
+        name, report.message, bytes([int(report.level)]), node=node, **dict(report.values)
+    )
 
 
-def run_status_message(name: str, status: RunStatus, level: Level, node: str = "") -> DiagnosticStatus:
-    return status_message(name, status.phase.value, bytes([int(level)]), node=node, **status.values())
+def run_status_message(
+    name: str, status: RunStatus, level: Level, node: str = ""
+) -> DiagnosticStatus:
+    return status_message(
+        name, status.phase.value, bytes([int(level)]), node=node, **status.values()
+    )
 
 
 def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
-    """The run status payload, or InputError (``RunStatus.decode``, which the recorder and
-    ``watch`` use through this and the ROS-free bag analysis directly)."""
+    """
+    Decode the run status payload, or raise InputError.
+
+    ``RunStatus.decode``, which the recorder and ``watch`` use through this and the ROS-free bag
+    analysis directly.
+    """
     return RunStatus.decode(msg.message, status_values(msg))
 
 
 # --- parameters -------------------------------------------------------------------------------
 
 def experiment_overrides(config: ExperimentConfig) -> list[Parameter]:
-    """The config as node parameter overrides (what --params-file would give), for in-process use."""
+    """Return the config as node parameter overrides (what --params-file would give)."""
     return [Parameter(key, value=value) for key, value in config.ros_parameters().items()]
 
 
 def declare_experiment(node: Node) -> ExperimentConfig:
-    """Declare the experiment parameters on ``node`` and validate their values into a config.
+    """
+    Declare the experiment parameters on ``node`` and validate their values into a config.
 
     Types are checked by the core's validator, not by rclpy, so that `hmax: 3` in a file is 3 s
     and a wrong value is reported the same way as on the command line.
     """
     values = {}
     for key in KEYS:
-        value = node.declare_parameter(key, descriptor=ParameterDescriptor(dynamic_typing=True)).value
+        value = node.declare_parameter(
+            key, descriptor=ParameterDescriptor(dynamic_typing=True)
+        ).value
         if value is not None:
             values[key] = list(value) if key in MATRICES else value
     if values.get("topology_file"):
@@ -286,7 +376,7 @@ def declare_experiment(node: Node) -> ExperimentConfig:
 
 
 def declare_checked(node: Node, name: str, default, kind: type, minimum: float | None = None):
-    """A node parameter of one kind; an int where a float is wanted is accepted, as in the core."""
+    """Declare a node parameter of one kind; an int is accepted for a float, as in the core."""
     value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
@@ -298,7 +388,7 @@ def declare_checked(node: Node, name: str, default, kind: type, minimum: float |
 
 
 def resolve_shared_file(path: str) -> Path:
-    """An absolute path, a path relative to the working folder, or a file in the package's config/."""
+    """Find an absolute path, a path relative to the working folder, or a file in config/."""
     candidate = Path(path)
     if candidate.is_absolute() or candidate.exists():
         return candidate.resolve()

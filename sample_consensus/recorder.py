@@ -1,4 +1,5 @@
-"""RecorderNode: every topic of the consensus system into a rosbag2 bag (MCAP storage).
+"""
+RecorderNode: every topic of the consensus system into a rosbag2 bag (MCAP storage).
 
 Messages are written as received: the serialized CDR bytes of a raw subscription, with the
 receive time as the MCAP log time (the sample instant t_k is the message's own stamp). The run's
@@ -32,8 +33,12 @@ class RecorderNode(Node):
     def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "recorder"):
         super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
         folder = protocol.declare_checked(self, "bag", "", str)
-        self.flush_interval = protocol.declare_checked(self, "flush_interval", 0.5, float, minimum=0.01)
-        self.drain_timeout = protocol.declare_checked(self, "drain_timeout", 2.0, float, minimum=0.0)
+        self.flush_interval = protocol.declare_checked(
+            self, "flush_interval", 0.5, float, minimum=0.01
+        )
+        self.drain_timeout = protocol.declare_checked(
+            self, "drain_timeout", 2.0, float, minimum=0.0
+        )
         if not folder:
             raise InputError("bag: the output folder is required, e.g. -p bag:=runs/bag1")
         self.bag = BagWriter(folder)
@@ -50,7 +55,9 @@ class RecorderNode(Node):
             self.bag.add_topic(topic, protocol.type_name(msg_type), [qos_dict(writer_qos)])
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 msg_type, topic, self._writer_for(topic, msg_type), reader_qos, raw=True)
-        self.status_publisher = self.create_publisher(DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS)
+        self.status_publisher = self.create_publisher(
+            DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
+        )
         self.flush_timer = self.create_timer(self.flush_interval, self._flush)
         self.watch_timer = self.create_timer(0.02, self._watch)
 
@@ -64,8 +71,12 @@ class RecorderNode(Node):
         return write
 
     def _count(self, name: str, data: bytes, msg_type) -> None:
-        """Track the instants seen, to know when the last sample's states are all in. A state's
-        stamp is read from its bytes, as the agents read theirs: N states a sample come in."""
+        """
+        Track the instants seen, to know when the last sample's states are all in.
+
+        A state's stamp is read from its bytes, as the agents read theirs: N states a sample come
+        in.
+        """
         if name.endswith(protocol.SAMPLE_TOPIC):
             k, stamp_ns, _ = protocol.decode_sample(deserialize_message(data, msg_type))
             self.sample_stamps[k] = stamp_ns
@@ -80,11 +91,15 @@ class RecorderNode(Node):
             return   # not the supervisor's payload: recorded, but it says nothing of the run
         self.run_phase = status.phase.value
         self.agents = int(status.config["agents"])
-        self.bag.custom_data.update({
-            "sample_consensus.config": json.dumps(status.config), "sample_consensus.K": json.dumps(status.gain),
-            "sample_consensus.T": json.dumps(status.transform), "sample_consensus.seed": str(status.config["seed"]),
-            "sample_consensus.version": status.version,
-        })
+        self.bag.custom_data.update(
+            {
+                "sample_consensus.config": json.dumps(status.config),
+                "sample_consensus.K": json.dumps(status.gain),
+                "sample_consensus.T": json.dumps(status.transform),
+                "sample_consensus.seed": str(status.config["seed"]),
+                "sample_consensus.version": status.version,
+            }
+        )
         if status.topologies is not None:
             self.bag.custom_data["sample_consensus.topologies"] = json.dumps(status.topologies)
         if status.phase in (Phase.FINISHED, Phase.ABORTED) and self._finished_at is None:
@@ -98,8 +113,14 @@ class RecorderNode(Node):
                     and subs[protocol.SAMPLE_TOPIC].get_publisher_count() >= 1
                     and subs[protocol.TOPOLOGY_TOPIC].get_publisher_count() >= 1):
                 self.ready = True
-                self.status_publisher.publish(protocol.status_message(
-                    self.get_name(), "ready", node=self.get_fully_qualified_name(), observer="true"))
+                self.status_publisher.publish(
+                    protocol.status_message(
+                        self.get_name(),
+                        "ready",
+                        node=self.get_fully_qualified_name(),
+                        observer="true",
+                    )
+                )
         if self._finished_at is not None:
             stamp = self.sample_stamps.get(self.final_sample)
             complete = stamp is not None and self.states_at.get(stamp, 0) >= (self.agents or 0)
@@ -116,9 +137,11 @@ class RecorderNode(Node):
 
 
 def main(argv=None) -> int:
-    """`recorder --ros-args -p bag:=runs/bag1`: records until the run ends, SIGINT or SIGTERM."""
+    """Run `recorder --ros-args -p bag:=runs/bag1` until the run ends, SIGINT or SIGTERM."""
     argv = sys.argv if argv is None else argv
-    node_arguments("recorder", "sample_consensus recorder: every team topic into a rosbag2 (MCAP)", argv)
+    node_arguments(
+        "recorder", "sample_consensus recorder: every team topic into a rosbag2 (MCAP)", argv
+    )
 
     def build(context):
         node = RecorderNode(context=context)

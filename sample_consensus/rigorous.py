@@ -1,4 +1,7 @@
-"""A proof, not a sample: sigma_max(T^-1 S(h, lambda) T) < 1 on all of (0, hmax] for the double integrator.
+"""
+A proof, not a sample: sigma_max(T^-1 S(h, lambda) T) < 1 on all of (0, hmax].
+
+For the double integrator.
 
 For the double integrator S(h, lambda) = [[1 - lambda kp h^2/2, h - lambda kv h^2/2],
 [-lambda kp h, 1 - lambda kv h]] is polynomial in h, so with M = T^-1 S T and N = I - M^T M,
@@ -87,11 +90,13 @@ def roots_in(p: Poly, low: Fraction, high: Fraction) -> int:
         if not remainder:
             break
         sequence.append(_scale(remainder, -1))
-    return _sign_changes(_eval(s, low) for s in sequence) - _sign_changes(_eval(s, high) for s in sequence)
+    return _sign_changes(_eval(s, low) for s in sequence) - _sign_changes(
+        _eval(s, high) for s in sequence
+    )
 
 
 def _positive_on(p: Poly, hmax: Fraction) -> bool:
-    """p > 0 on (0, hmax] given p(h) = h^r q(h): q(0) > 0 and q has no root in (0, hmax]."""
+    """Prove p > 0 on (0, hmax] given p(h) = h^r q(h): q(0) > 0 and no root of q in (0, hmax]."""
     p = _trim(p)
     if not p:
         return False
@@ -102,7 +107,10 @@ def _positive_on(p: Poly, hmax: Fraction) -> bool:
 
 def _matmul(left, right):
     """Product of 2 x 2 matrices of polynomials."""
-    return [[_add(_mul(left[i][0], right[0][j]), _mul(left[i][1], right[1][j])) for j in range(2)] for i in range(2)]
+    return [
+        [_add(_mul(left[i][0], right[0][j]), _mul(left[i][1], right[1][j])) for j in range(2)]
+        for i in range(2)
+    ]
 
 
 def _constant(matrix):
@@ -116,7 +124,7 @@ class RigorousResult:
 
 
 def prove_contraction(gain, transform, region: Region) -> RigorousResult:
-    """Exact check of sigma_max(T^-1 S(h, lambda) T) < 1 for h in (0, hmax], lambda in the region."""
+    """Check exactly sigma_max(T^-1 S(h, lambda) T) < 1 for h in (0, hmax], lambda in region."""
     kp, kv = (Fraction(float(v)) for v in np.ravel(gain))
     t = [[Fraction(float(transform[i][j])) for j in range(2)] for i in range(2)]
     det_t = t[0][0] * t[1][1] - t[0][1] * t[1][0]
@@ -131,8 +139,14 @@ def prove_contraction(gain, transform, region: Region) -> RigorousResult:
         s = [[_trim(entry) for entry in row] for row in s]
 
         m = _matmul(_matmul(_constant(t_inv), s), _constant(t))
-        mt_m = [[_add(_mul(m[0][i], m[0][j]), _mul(m[1][i], m[1][j])) for j in range(2)] for i in range(2)]
-        n = [[_add([Fraction(int(i == j))], _scale(mt_m[i][j], -1)) for j in range(2)] for i in range(2)]
+        mt_m = [
+            [_add(_mul(m[0][i], m[0][j]), _mul(m[1][i], m[1][j])) for j in range(2)]
+            for i in range(2)
+        ]
+        n = [
+            [_add([Fraction(int(i == j))], _scale(mt_m[i][j], -1)) for j in range(2)]
+            for i in range(2)
+        ]
         trace = _add(n[0][0], n[1][1])
         det = _add(_mul(n[0][0], n[1][1]), _scale(_mul(n[0][1], n[1][0]), -1))
         for name, poly in (("trace", trace), ("det", det)):

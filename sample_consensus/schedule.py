@@ -1,4 +1,5 @@
-"""The one seeded source of sampling instants, topology sequences and initial states.
+"""
+The one seeded source of sampling instants, topology sequences and initial states.
 
 The reference simulator and the supervisor node both call ``draw_schedule``; agents and the
 simulator both call ``initial_state``. Run r of seed s is the same wherever it is drawn, so a
@@ -26,7 +27,8 @@ def _rng(seed: int, run: int, stream: int) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class Schedule:
-    """Sampling intervals and the topology in force at each sample.
+    """
+    Sampling intervals and the topology in force at each sample.
 
     ``h_ns[k]`` = t_{k+1} - t_k in whole nanoseconds, drawn from the open interval (0, hmax);
     during [t_k, t_{k+1}) the weights in force are ``weights[topology_index[k]]``.
@@ -43,15 +45,20 @@ class Schedule:
 
     def switches_at(self, k: int) -> bool:
         """Whether a new topology takes effect at sample k."""
-        return k == 0 or (k < self.topology_index.size and self.topology_index[k] != self.topology_index[k - 1])
+        return k == 0 or (
+            k < self.topology_index.size and self.topology_index[k] != self.topology_index[k - 1]
+        )
 
 
 def hmax_ns(config: ExperimentConfig) -> int:
     return int(round(config.hmax * NANOSECONDS_PER_SECOND))
 
 
-def draw_schedule(config: ExperimentConfig, run: int = 0, file_topologies: np.ndarray | None = None) -> Schedule:
-    """Intervals uniform on the whole nanoseconds of (0, hmax); a new topology every switch_every samples.
+def draw_schedule(
+    config: ExperimentConfig, run: int = 0, file_topologies: np.ndarray | None = None
+) -> Schedule:
+    """
+    Draw intervals uniform on the nanoseconds of (0, hmax), a topology every switch_every samples.
 
     With topologies from a file, each switch picks one of them uniformly (the paper's Example 1);
     otherwise each switch draws a fresh random topology inside the region (Example 2).
@@ -80,8 +87,11 @@ def initial_state(config: ExperimentConfig, run: int = 0) -> tuple[np.ndarray, n
 
 
 def initial_model_state(config: ExperimentConfig, states: int, run: int = 0) -> np.ndarray:
-    """``initial_state`` for a model of ``states`` per axis, (agents, dimensions, n): the position
-    is the first state, the velocity the second, any further state starts at 0."""
+    """
+    Draw ``initial_state`` for a model of ``states`` per axis, (agents, dimensions, n).
+
+    The position is the first state, the velocity the second, any further state starts at 0.
+    """
     position, velocity = initial_state(config, run)
     state = np.zeros((config.agents, config.dimensions, states))
     state[..., 0] = position

@@ -1,4 +1,5 @@
-"""Vectorised reference simulator: many Monte Carlo runs of the sampled consensus at once.
+"""
+Vectorised reference simulator: many Monte Carlo runs of the sampled consensus at once.
 
 State arrays are (runs, agents, dimensions). Each step applies the sampled law with the weights in
 force and advances with the exact ZOH step, the same functions the agent nodes call.
@@ -18,7 +19,8 @@ from .schedule import Schedule, draw_schedule, initial_model_state, initial_stat
 
 
 def disagreement(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-    """max_ij |x_i - x_j|_inf over agents (axis -2), for every leading index.
+    """
+    max_ij |x_i - x_j|_inf over agents (axis -2), for every leading index.
 
     With the infinity norm the pairwise maximum is the largest range of any state component, so
     it costs O(N) instead of O(N^2).
@@ -61,7 +63,9 @@ class SimulationResult:
     weights: np.ndarray | None = None    # (runs, topologies, agents, agents)
     position: np.ndarray | None = None   # (runs, steps + 1, agents, dimensions) m
     velocity: np.ndarray | None = None   # m/s
-    state: np.ndarray | None = None      # (runs, steps + 1, agents, dimensions, n), models other than the DI
+    state: np.ndarray | None = (
+        None  # (runs, steps + 1, agents, dimensions, n), models other than the DI
+    )
 
     @property
     def sample_times(self) -> np.ndarray:
@@ -77,9 +81,18 @@ class SimulationResult:
         return {key: value for key, value in arrays.items() if value is not None}
 
 
-def simulate_linear(config: ExperimentConfig, a, b, gain, transform, runs: int = 1, save_trajectories: bool = False,
-                    file_topologies: np.ndarray | None = None) -> SimulationResult:
-    """Any linear model (A, B) per axis: state (runs, agents, dimensions, n), u = -L (x K^T).
+def simulate_linear(
+    config: ExperimentConfig,
+    a,
+    b,
+    gain,
+    transform,
+    runs: int = 1,
+    save_trajectories: bool = False,
+    file_topologies: np.ndarray | None = None,
+) -> SimulationResult:
+    """
+    Any linear model (A, B) per axis: state (runs, agents, dimensions, n), u = -L (x K^T).
 
     Each step takes F(h), G(h) from one batched matrix exponential (``zoh``). The double
     integrator has its own faster path, ``simulate``, which this one reproduces (a test).
@@ -118,16 +131,26 @@ def simulate_linear(config: ExperimentConfig, a, b, gain, transform, runs: int =
     return result
 
 
-def draw_runs(config: ExperimentConfig, runs: int, file_topologies: np.ndarray | None = None) -> list[Schedule]:
+def draw_runs(
+    config: ExperimentConfig, runs: int, file_topologies: np.ndarray | None = None
+) -> list[Schedule]:
     """Schedules of runs 0..runs-1; a topology file is read and validated once (or given)."""
     if file_topologies is None:
         file_topologies = config.topologies_from_file()
     return [draw_schedule(config, run, file_topologies) for run in range(runs)]
 
 
-def simulate(config: ExperimentConfig, gain, transform, runs: int = 1, save_trajectories: bool = False,
-             progress: Callable[[int], None] | None = None, file_topologies: np.ndarray | None = None) -> SimulationResult:
-    """Simulate ``runs`` runs of ``config`` (run r uses the schedule and initial state of (seed, r)).
+def simulate(
+    config: ExperimentConfig,
+    gain,
+    transform,
+    runs: int = 1,
+    save_trajectories: bool = False,
+    progress: Callable[[int], None] | None = None,
+    file_topologies: np.ndarray | None = None,
+) -> SimulationResult:
+    """
+    Simulate ``runs`` runs of ``config`` (run r uses the schedule and initial state of (seed, r)).
 
     ``file_topologies`` stands in for the config's topology file (a bag carries its content).
     """

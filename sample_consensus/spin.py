@@ -11,7 +11,8 @@ from .errors import InputError
 
 
 def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
-    """Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, in 0.1 s slices.
+    """
+    Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, in 0.1 s slices.
 
     The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
     a timeout it ignores SIGTERM; short slices keep the process responsive to signals.
@@ -31,8 +32,12 @@ def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
 
 
 def node_arguments(prog: str, description: str, argv, *flags):
-    """The arguments besides --ros-args (``flags``: (name, help) pairs), so that ``--help`` says
-    how to pass parameters and an unknown argument is refused before any node starts."""
+    """
+    Parse the arguments besides --ros-args; ``flags`` are (name, help) pairs.
+
+    So ``--help`` says how to pass parameters, and an unknown argument is refused before any node
+    starts.
+    """
     import argparse
 
     from rclpy.utilities import remove_ros_args
@@ -47,7 +52,8 @@ def node_arguments(prog: str, description: str, argv, *flags):
 
 
 def node_main(prog: str, argv, build) -> int:
-    """Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
+    """
+    Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
 
     ``outcome()`` runs after spinning and returns the exit status; bad parameters exit 2 with one
     line, SIGINT and SIGTERM exit 130, and the nodes and the context are always destroyed.

@@ -1,4 +1,5 @@
-"""How one agent's sampled state fills the arrays of a sensor_msgs/JointState. No ROS import.
+"""
+How one agent's sampled state fills the arrays of a sensor_msgs/JointState. No ROS import.
 
 Models with at most two states and one input per axis (the double integrator, the damped double
 integrator, the single integrator) use one joint per axis, named x, y, z: ``position`` is the
@@ -45,25 +46,36 @@ class StateLayout:
 
     def joint_names(self) -> list[str]:
         axes = AXES[: self.dimensions]
-        return list(axes) if self.per_axis else [f"{axis}/{c}" for axis in axes for c in range(self.states)]
+        return (
+            list(axes)
+            if self.per_axis
+            else [f"{axis}/{c}" for axis in axes for c in range(self.states)]
+        )
 
     def encode(self, state: np.ndarray, held_input: np.ndarray) -> tuple[list, list, list]:
-        """(position, velocity, effort) for a state (dimensions, n) and a held input (dimensions, m)."""
+        """Return (position, velocity, effort) of a state (dims, n) and a held input (dims, m)."""
         if not self.per_axis:
             return [float(v) for v in np.ravel(state)], [], []
         velocity = [float(v) for v in state[:, 1]] if self.states == 2 else []
         return [float(v) for v in state[:, 0]], velocity, [float(v) for v in held_input[:, 0]]
 
     def decode(self, position, velocity) -> list[float]:
-        """The flat state, or InputError saying what does not fit. Runs for every state every
-        agent receives, so it works on plain floats."""
+        """
+        Return the flat state, or InputError saying what does not fit.
+
+        Runs for every state every agent receives, so it works on plain floats.
+        """
         position, velocity = list(position), list(velocity)
         if self.per_axis:
             expected = self.dimensions if self.states == 2 else 0
             if len(position) != self.dimensions or len(velocity) != expected:
                 raise InputError(f"{len(position)} positions and {len(velocity)} velocities, "
                                  f"expected {self.dimensions} and {expected}")
-            values = position if self.states == 1 else [v for pair in zip(position, velocity) for v in pair]
+            values = (
+                position
+                if self.states == 1
+                else [v for pair in zip(position, velocity) for v in pair]
+            )
         else:
             if len(position) != self.size or velocity:
                 raise InputError(f"{len(position)} state values and {len(velocity)} velocities, "
@@ -74,5 +86,5 @@ class StateLayout:
         return values
 
     def array(self, values) -> np.ndarray:
-        """A decoded state as (dimensions, n)."""
+        """Return a decoded state as (dimensions, n)."""
         return np.asarray(values, dtype=float).reshape(self.dimensions, self.states)

@@ -1,4 +1,5 @@
-"""SupervisorNode: the lockstep's supervisor as a ROS node.
+"""
+SupervisorNode: the lockstep's supervisor as a ROS node.
 
 What the supervisor decides (the schedule, the barrier, losing an agent, the report) is
 ``lockstep.supervisor``'s; this node declares the parameters, decodes what it hears, hands it to
@@ -20,14 +21,25 @@ from std_msgs.msg import UInt64MultiArray
 
 from . import protocol
 from .errors import InputError
-from .lockstep import (AGENT_TIMEOUT, RUN_STATUS_PERIOD, SUPERVISOR_START_TIMEOUT, Drop, Ended, Log, Phase,
-                       Progress, PublishRunStatus, PublishSample, PublishTopology)
+from .lockstep import (
+    AGENT_TIMEOUT,
+    RUN_STATUS_PERIOD,
+    SUPERVISOR_START_TIMEOUT,
+    Drop,
+    Ended,
+    Log,
+    Phase,
+    Progress,
+    PublishRunStatus,
+    PublishSample,
+    PublishTopology,
+)
 from .lockstep.supervisor import UNNAMED_NODE, WATCHED_TOPICS, SupervisorMachine
 from .spin import node_arguments, node_main
 
 
 def _full_name(info) -> str:
-    """A publisher's node as /namespace/name, or UNNAMED_NODE while discovery has not named it."""
+    """Return a publisher's node as /namespace/name, or UNNAMED_NODE while it has no name yet."""
     if info.node_name == UNNAMED_NODE:
         return UNNAMED_NODE
     return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
@@ -42,32 +54,56 @@ class SupervisorNode(Node):
         paced = protocol.declare_checked(self, "paced", False, bool)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)
         self.machine = SupervisorMachine(
-            config, name=self.get_fully_qualified_name(), now=time.monotonic(), paced=paced,
+            config,
+            name=self.get_fully_qualified_name(),
+            now=time.monotonic(),
+            paced=paced,
             time_scale=protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0),
-            start_timeout=protocol.declare_checked(self, "start_timeout", SUPERVISOR_START_TIMEOUT, float,
-                                                   minimum=0.0),
-            agent_timeout=protocol.declare_checked(self, "agent_timeout", AGENT_TIMEOUT, float, minimum=0.0),
+            start_timeout=protocol.declare_checked(
+                self, "start_timeout", SUPERVISOR_START_TIMEOUT, float, minimum=0.0
+            ),
+            agent_timeout=protocol.declare_checked(
+                self, "agent_timeout", AGENT_TIMEOUT, float, minimum=0.0
+            ),
             on_agent_loss=protocol.declare_checked(self, "on_agent_loss", "abort", str),
-            observers=self._observers())
+            observers=self._observers(),
+        )
         self.log_limiter = protocol.LogLimiter()
-        self.sample_publisher = self.create_publisher(UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS)
-        self.topology_publisher = self.create_publisher(Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS)
-        self.run_publisher = self.create_publisher(DiagnosticStatus, protocol.RUN_STATUS_TOPIC, protocol.LATCHED_QOS)
+        self.sample_publisher = self.create_publisher(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, protocol.STREAM_QOS
+        )
+        self.topology_publisher = self.create_publisher(
+            Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS
+        )
+        self.run_publisher = self.create_publisher(
+            DiagnosticStatus, protocol.RUN_STATUS_TOPIC, protocol.LATCHED_QOS
+        )
         self.state_subscription = self.create_subscription(
-            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True)
+            JointState, protocol.STATES_TOPIC, self._on_state, protocol.STREAM_READER_QOS, raw=True
+        )
         self.agent_status_subscription = self.create_subscription(
-            DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, self._on_agent_status, protocol.LATCHED_READER_QOS)
+            DiagnosticStatus,
+            protocol.AGENT_STATUS_TOPIC,
+            self._on_agent_status,
+            protocol.LATCHED_READER_QOS,
+        )
         self._apply(self.machine.start())
         self.timer = self.create_timer(0.005 if paced else 0.02, self._tick)
         self.heartbeat = self.create_timer(RUN_STATUS_PERIOD, self._heartbeat)
 
     def _observers(self) -> list[str]:
         """Nodes besides the agents (a recorder) that must be ready before sample 0."""
-        value = self.declare_parameter("observers", None, protocol.ParameterDescriptor(dynamic_typing=True)).value
+        value = self.declare_parameter(
+            "observers", None, protocol.ParameterDescriptor(dynamic_typing=True)
+        ).value
         if value is None:
             return []
-        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
-            raise InputError(f"observers: must be a list of node names, e.g. [recorder] (got {value!r})")
+        if not isinstance(value, (list, tuple)) or not all(
+            isinstance(v, str) and v for v in value
+        ):
+            raise InputError(
+                f"observers: must be a list of node names, e.g. [recorder] (got {value!r})"
+            )
         return list(value)
 
     @property
@@ -84,7 +120,9 @@ class SupervisorNode(Node):
     def _apply(self, actions) -> None:
         for action in actions:
             if isinstance(action, PublishSample):
-                self.sample_publisher.publish(protocol.sample_message(action.k, action.stamp_ns, action.topology_id))
+                self.sample_publisher.publish(
+                    protocol.sample_message(action.k, action.stamp_ns, action.topology_id)
+                )
             elif isinstance(action, PublishTopology):
                 self.topology_publisher.publish(
                     protocol.topology_message(action.weights, action.stamp_ns, action.topology_id))
@@ -95,7 +133,9 @@ class SupervisorNode(Node):
                 protocol.log(self.get_logger(), action.level, action.text)
             elif isinstance(action, Drop) and self.log_limiter.due(action.cause):
                 self.get_logger().warning(
-                    f"dropped ({action.cause}, {self.machine.dropped[action.cause]} so far): {action.detail}")
+                    f"dropped ({action.cause}, {self.machine.dropped[action.cause]} so far): "
+                    f"{action.detail}"
+                )
             elif isinstance(action, Progress):
                 print(json.dumps(action.record), flush=True)
             elif isinstance(action, Ended) and self.out_dir:
@@ -107,27 +147,48 @@ class SupervisorNode(Node):
         if self.machine.phase != Phase.WAITING:
             self._apply(self.machine.on_tick(time.monotonic()))
             return
-        self._apply(self.machine.on_tick(
-            time.monotonic(), self.sample_publisher.get_subscription_count(),
-            self.topology_publisher.get_subscription_count(), self.state_subscription.get_publisher_count()))
+        self._apply(
+            self.machine.on_tick(
+                time.monotonic(),
+                self.sample_publisher.get_subscription_count(),
+                self.topology_publisher.get_subscription_count(),
+                self.state_subscription.get_publisher_count(),
+            )
+        )
         if self.machine.phase == Phase.RUNNING:
-            self._heartbeat()   # the graph as the run starts: a short run may end before a heartbeat
+            # the graph as the run starts: a short run may end before a heartbeat
+            self._heartbeat()
 
     def _heartbeat(self) -> None:
-        publishers = {topic: [_full_name(info) for info in self.get_publishers_info_by_topic(topic)]
-                      for topic in WATCHED_TOPICS} if not self.done else {}
+        publishers = (
+            {
+                topic: [_full_name(info) for info in self.get_publishers_info_by_topic(topic)]
+                for topic in WATCHED_TOPICS
+            }
+            if not self.done
+            else {}
+        )
         self._apply(self.machine.on_heartbeat(publishers))
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         level = protocol.status_level(msg)
         if level is not None:
-            self._apply(self.machine.on_agent_status(msg.name, msg.message, level, protocol.status_values(msg),
-                                                     time.monotonic(), node=msg.hardware_id))
+            self._apply(
+                self.machine.on_agent_status(
+                    msg.name,
+                    msg.message,
+                    level,
+                    protocol.status_values(msg),
+                    time.monotonic(),
+                    node=msg.hardware_id,
+                )
+            )
 
     def _on_state(self, data: bytes) -> None:
         try:
-            index, stamp_ns, values = protocol.decode_serialized_state(data, self.machine.config.agents,
-                                                                       self.machine.layout)
+            index, stamp_ns, values = protocol.decode_serialized_state(
+                data, self.machine.config.agents, self.machine.layout
+            )
         except InputError as error:
             self._apply(self.machine.on_malformed_state(str(error)))
             return
@@ -146,11 +207,13 @@ class SupervisorNode(Node):
 
 
 def main(argv=None) -> int:
-    """`supervisor --ros-args --params-file config/example1.yaml [-p paced:=true -p out_dir:=runs/x]`."""
+    """Run `supervisor --ros-args --params-file config/example1.yaml [-p out_dir:=runs/x]`."""
     from rclpy.duration import Duration
 
     argv = sys.argv if argv is None else argv
-    node_arguments("supervisor", "sample_consensus supervisor: the schedule, the barrier, the report", argv)
+    node_arguments(
+        "supervisor", "sample_consensus supervisor: the schedule, the barrier, the report", argv
+    )
 
     def build(context):
         node = SupervisorNode(context=context)
@@ -158,7 +221,10 @@ def main(argv=None) -> int:
         def outcome() -> int:
             node.run_publisher.wait_for_all_acked(Duration(seconds=5.0))  # agents learn the end
             if node.report and node.report["outcome"] != "finished":
-                print(f"supervisor: run {node.report['outcome']}: {node.report['reason']}", file=sys.stderr)
+                print(
+                    f"supervisor: run {node.report['outcome']}: {node.report['reason']}",
+                    file=sys.stderr,
+                )
                 return 1
             return 0
 

@@ -1,4 +1,5 @@
-"""Gain synthesis: K and T (through Q = T T^T) that maximise the certified rate.
+"""
+Gain synthesis: K and T (through Q = T T^T) that maximise the certified rate.
 
 sigma_max(T^-1 S T) <= rho  <=>  (S Q)^T Q^-1 (S Q) <= rho^2 Q  <=>
     [[rho^2 Q, (F Q - lambda G Y)^T], [F Q - lambda G Y, Q]] >= 0      with Y = K Q,
@@ -32,11 +33,13 @@ class Synthesis:
 
     @property
     def margin(self) -> float:
-        """How far the dense check stays below 1 in the contraction factor, relative to the rate."""
+        """How far the dense check stays below 1 in the contraction factor, relative to rate."""
         return self.verification.certified_rate - self.design_rate
 
 
-def _feasible(alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str):
+def _feasible(
+    alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str
+):
     import cvxpy as cp
 
     n, m = b.shape
@@ -56,7 +59,9 @@ def _feasible(alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np
     problem = cp.Problem(cp.Minimize(cp.trace(q)), constraints)
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # 'optimal_inaccurate' is judged by the dense verification
+            warnings.simplefilter(
+                "ignore"
+            )  # 'optimal_inaccurate' is judged by the dense verification
             problem.solve(solver=solver)
     except cp.error.SolverError:
         return None
@@ -73,7 +78,10 @@ def synthesize(region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B, gri
     hs = hs[hs >= region.hmax * 1e-3]
     best = _feasible(0.0, hs, region, a, b, solver)
     if best is None:
-        raise InputError(f"no gain makes sigma_max(T^-1 S T) <= 1 on the grid for {region}: the region is too wide")
+        raise InputError(
+            f"no gain makes sigma_max(T^-1 S T) <= 1 on the grid for {region}: the region is too "
+            "wide"
+        )
     low, high = 0.0, 1.0
     while _feasible(high, hs, region, a, b, solver) is not None and high < 1e6:
         low, high = high, 2.0 * high

@@ -1,4 +1,5 @@
-"""Balanced (symmetric) topologies: validation against the region, random generation, files.
+"""
+Balanced (symmetric) topologies: validation against the region, random generation, files.
 
 A topology is its weighted adjacency matrix W (agents x agents). The paper's guarantee needs W
 symmetric, nonnegative, without self-loops, connected, and every nonzero Laplacian eigenvalue
@@ -39,7 +40,7 @@ def _matrix(weights, name: str) -> np.ndarray:
 
 
 def validate_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
-    """Return the nonzero spectrum of a valid topology, or raise InputError naming the failed check."""
+    """Return the nonzero spectrum of a valid topology, or raise InputError naming the check."""
     w = _matrix(weights, name)
     if w.ndim != 2 or w.shape[0] != w.shape[1]:
         raise InputError(f"{name}: weights must be a square matrix (got shape {w.shape})")
@@ -51,14 +52,17 @@ def validate_topology(weights, region: Region, name: str = "topology") -> np.nda
     if asymmetry > 1e-12 * max(1.0, np.abs(w).max()):
         i, j = np.unravel_index(np.argmax(np.abs(w - w.T)), w.shape)
         raise InputError(
-            f"{name}: weights must be symmetric (balanced graph); w[{i}][{j}]={w[i, j]} but w[{j}][{i}]={w[j, i]}"
+            f"{name}: weights must be symmetric (balanced graph); w[{i}][{j}]={w[i, j]} but "
+            f"w[{j}][{i}]={w[j, i]}"
         )
     if w.min() < 0:
         i, j = np.unravel_index(np.argmin(w), w.shape)
         raise InputError(f"{name}: weights must be nonnegative; w[{i}][{j}]={w[i, j]}")
     if np.any(np.diag(w) != 0):
         i = int(np.flatnonzero(np.diag(w))[0])
-        raise InputError(f"{name}: weights must have a zero diagonal (no self-loops); w[{i}][{i}]={w[i, i]}")
+        raise InputError(
+            f"{name}: weights must have a zero diagonal (no self-loops); w[{i}][{i}]={w[i, i]}"
+        )
     spectrum = nonzero_spectrum(w)
     scale = max(1.0, region.lambda_max)
     if spectrum[0] <= SPECTRUM_TOLERANCE * scale:
@@ -77,12 +81,12 @@ def validate_topology(weights, region: Region, name: str = "topology") -> np.nda
 
 
 def active_agents(weights: np.ndarray) -> np.ndarray:
-    """The agents with at least one edge; an agent dropped from the team has none."""
+    """Return the agents with at least one edge; an agent dropped from the team has none."""
     return np.flatnonzero(np.asarray(weights).sum(axis=1) > 0)
 
 
 def validate_team_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
-    """validate_topology on the agents still in the team (a dropped agent's row and column are 0)."""
+    """Validate a topology on the agents still in the team (a dropped one's row and column: 0)."""
     w = _matrix(weights, name)
     if w.ndim == 2 and w.shape[0] == w.shape[1] and np.all(np.isfinite(w)) and w.min() >= 0:
         active = active_agents(w)
@@ -93,7 +97,8 @@ def validate_team_topology(weights, region: Region, name: str = "topology") -> n
 
 def random_topologies(rng: np.random.Generator, count: int, agents: int, region: Region,
                       max_attempts: int = 50) -> np.ndarray:
-    """``count`` random balanced topologies whose nonzero spectrum lies in the region.
+    """
+    ``count`` random balanced topologies whose nonzero spectrum lies in the region.
 
     Each is an Erdos-Renyi graph with weights uniform in [0.5, 1.5], scaled by a factor drawn
     log-uniformly from the interval that puts its spectrum inside [lambda_min, lambda_max].
@@ -127,7 +132,8 @@ def random_topologies(rng: np.random.Generator, count: int, agents: int, region:
         pending = pending[~fits]
     if pending.size:
         raise InputError(
-            f"could not draw a connected {agents}-agent topology with lambda_max/lambda_min <= {ratio_allowed:.3g} "
+            f"could not draw a connected {agents}-agent topology with lambda_max/lambda_min <= "
+            f"{ratio_allowed:.3g} "
             f"in {max_attempts} attempts; widen the lambda range or give topologies in a file"
         )
     return out
@@ -137,8 +143,14 @@ def load_topology_file(path: str | Path, agents: int, region: Region) -> np.ndar
     """Read ``topologies: [matrix, ...]`` from a YAML file and validate each one."""
     path = Path(path)
     document = read_yaml(path, "topology_file")
-    if not isinstance(document, dict) or not isinstance(document.get("topologies"), list) or not document["topologies"]:
-        raise InputError(f"topology_file: {path} must hold a non-empty list under the key 'topologies'")
+    if (
+        not isinstance(document, dict)
+        or not isinstance(document.get("topologies"), list)
+        or not document["topologies"]
+    ):
+        raise InputError(
+            f"topology_file: {path} must hold a non-empty list under the key 'topologies'"
+        )
     matrices = []
     for index, matrix in enumerate(document["topologies"]):
         name = f"topology_file {path.name}, topology {index}"
@@ -146,7 +158,9 @@ def load_topology_file(path: str | Path, agents: int, region: Region) -> np.ndar
             raise InputError(f"{name}: must be a list of rows")
         if len(matrix) != agents or any(len(row) != agents for row in matrix):
             raise InputError(f"{name}: must be {agents}x{agents} for {agents} agents")
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for row in matrix for v in row):
+        if not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for row in matrix for v in row
+        ):
             raise InputError(f"{name}: every weight must be a number")
         validate_topology(matrix, region, name)
         matrices.append(np.asarray(matrix, dtype=float))

@@ -11,11 +11,13 @@ from .errors import InputError
 
 
 def read_yaml(path: str | Path, what: str) -> Any:
-    """The parsed document, or InputError naming ``what`` (the key or role of the file)."""
+    """Parse a YAML file, or raise InputError naming ``what`` (the key or role of the file)."""
     path = Path(path)
     try:
         return yaml.safe_load(path.read_text())
     except OSError as error:
         raise InputError(f"{what}: cannot read {path}: {error.strerror}") from None
     except yaml.YAMLError as error:
-        raise InputError(f"{what}: {path} is not valid YAML ({error.__class__.__name__})") from None
+        raise InputError(
+            f"{what}: {path} is not valid YAML ({error.__class__.__name__})"
+        ) from None

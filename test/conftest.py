@@ -1,6 +1,10 @@
-"""Shared fixtures. ROS isolation (a domain of the session's own, localhost only) is set before
-any rclpy import: the session holds the lock of its domain id, so no other test session or run of
-this package on the host uses it meanwhile (a random id alone collided between parallel runs)."""
+"""
+Shared fixtures.
+
+ROS isolation (a domain of the session's own, localhost only) is set before any rclpy import: the
+session holds the lock of its domain id, so no other test session or run of this package on the
+host uses it meanwhile (a random id alone collided between parallel runs).
+"""
 
 import os
 from pathlib import Path
@@ -21,7 +25,7 @@ CONFIG_DIR = REPO / "config"
 
 @pytest.fixture(scope="session", autouse=True)
 def no_shared_memory_left_behind():
-    """Some tests SIGKILL processes on purpose; their Fast DDS segments are removed at the end."""
+    """Remove the Fast DDS segments of the processes some tests SIGKILL on purpose."""
     yield
     from sample_consensus.launch import remove_stale_shared_memory
 

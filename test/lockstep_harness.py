@@ -1,4 +1,5 @@
-"""A deterministic network for whole teams of lockstep machines, driven by an adversary.
+"""
+A deterministic network for whole teams of lockstep machines, driven by an adversary.
 
 What reliable DDS allows and the harness therefore lets happen: every writer's messages reach
 each reader in the order written; messages of different writers (the sample and the topology
@@ -22,9 +23,21 @@ import numpy as np
 
 from sample_consensus.controller import agent_law
 from sample_consensus.dynamics import seconds
-from sample_consensus.lockstep import (ALIVE, RUN_STATUS_PERIOD, Drop, Ended, HoldInput, Log, Progress,
-                                       PublishRunStatus, PublishSample, PublishState, PublishTopology,
-                                       Report, agent_name)
+from sample_consensus.lockstep import (
+    ALIVE,
+    RUN_STATUS_PERIOD,
+    Drop,
+    Ended,
+    HoldInput,
+    Log,
+    Progress,
+    PublishRunStatus,
+    PublishSample,
+    PublishState,
+    PublishTopology,
+    Report,
+    agent_name,
+)
 from sample_consensus.lockstep.agent import HostMachine
 from sample_consensus.lockstep.supervisor import SupervisorMachine
 from sample_consensus.schedule import initial_model_state
@@ -52,14 +65,16 @@ class Record:
     samples: list = field(default_factory=list)       # PublishSample
     topologies: dict = field(default_factory=dict)    # id -> weights
     reports: list = field(default_factory=list)       # (name, Report)
-    lost_at: dict = field(default_factory=dict)       # agent -> virtual time the supervisor lost it
+    lost_at: dict = field(default_factory=dict)  # agent -> virtual time the supervisor lost it
     ended: dict | None = None
 
 
 class Network:
     """Supervisor + agent processes (``groups`` of agent ids) on a virtual network."""
 
-    def __init__(self, config, groups, *, latency: float = 0.1, supervisor_options=None, agent_options=None):
+    def __init__(
+        self, config, groups, *, latency: float = 0.1, supervisor_options=None, agent_options=None
+    ):
         self.config = config
         self.latency = latency
         self.now = 0.0
@@ -100,23 +115,43 @@ class Network:
         for action in actions:
             if isinstance(action, PublishSample):
                 self.record.samples.append(action)
-                self.send((SUPERVISOR, "sample"), "sample", (action.k, action.stamp_ns, action.topology_id))
+                self.send(
+                    (SUPERVISOR, "sample"),
+                    "sample",
+                    (action.k, action.stamp_ns, action.topology_id),
+                )
             elif isinstance(action, PublishTopology):
                 self.record.topologies[action.topology_id] = action.weights
-                self.send((SUPERVISOR, "topology"), "topology", (action.topology_id, action.weights))
+                self.send(
+                    (SUPERVISOR, "topology"), "topology", (action.topology_id, action.weights)
+                )
             elif isinstance(action, PublishRunStatus):
                 self.send((SUPERVISOR, "run_status"), "run_status", (action.status.phase,))
             elif isinstance(action, PublishState):
                 self.record.states.append(action)
                 values = action.state.ravel().tolist()
-                self.send(("agent", action.agent_id, "state"), "state", (action.agent_id, action.stamp_ns, values))
+                self.send(
+                    ("agent", action.agent_id, "state"),
+                    "state",
+                    (action.agent_id, action.stamp_ns, values),
+                )
             elif isinstance(action, HoldInput):
                 self.record.inputs.append(action)
             elif isinstance(action, Report):
-                name = self.hosts[source].name if action.agent_id is None else agent_name(action.agent_id)
+                name = (
+                    self.hosts[source].name
+                    if action.agent_id is None
+                    else agent_name(action.agent_id)
+                )
                 self.record.reports.append((name, action))
-                writer = ("host", source, "status") if action.agent_id is None else ("agent", action.agent_id, "status")
-                self.send(writer, "status", (name, action.message, action.level, dict(action.values)))
+                writer = (
+                    ("host", source, "status")
+                    if action.agent_id is None
+                    else ("agent", action.agent_id, "status")
+                )
+                self.send(
+                    writer, "status", (name, action.message, action.level, dict(action.values))
+                )
             elif isinstance(action, Ended):
                 self.record.ended = action.report
             elif not isinstance(action, (Drop, Log, Progress)):
@@ -152,7 +187,9 @@ class Network:
     def tick(self, endpoint) -> None:
         if endpoint == SUPERVISOR:
             hosts = len([h for h in range(len(self.hosts)) if h in self.discovered])
-            self._deliver_actions(SUPERVISOR, self.supervisor.on_tick(self.now, hosts, hosts, self.config.agents))
+            self._deliver_actions(
+                SUPERVISOR, self.supervisor.on_tick(self.now, hosts, hosts, self.config.agents)
+            )
             if self.now - self.last_heartbeat >= RUN_STATUS_PERIOD:
                 self.last_heartbeat = self.now
                 self._deliver_actions(SUPERVISOR, self.supervisor.on_heartbeat({}))
@@ -169,11 +206,18 @@ class Network:
         return endpoint not in self.dead and endpoint not in self.frozen
 
     def deliverable(self) -> list:
-        return sorted((key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf), key=repr)
+        return sorted(
+            (key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf),
+            key=repr,
+        )
 
     def overdue(self) -> list:
         """Messages that must be delivered before time may pass (their reader is awake)."""
-        return [key for key in self.deliverable() if self.now - self.channels[key][0].sent >= self.latency]
+        return [
+            key
+            for key in self.deliverable()
+            if self.now - self.channels[key][0].sent >= self.latency
+        ]
 
     def advance(self, dt: float) -> None:
         """Time passes by ``dt``; first every overdue message is delivered (in channel order)."""
@@ -182,12 +226,15 @@ class Network:
         self.now = round(self.now + dt, 9)
 
     def crash(self, endpoint, keep) -> None:
-        """``endpoint`` dies; of each writer's undelivered messages only ``keep(n)`` first arrive."""
+        """Kill ``endpoint``: of each writer's undelivered messages only ``keep(n)`` arrive."""
         self.dead.add(endpoint)
         for key in list(self.channels):
             writer, reader = key
-            writes_here = (writer[0] == "agent" and self.host_of[writer[1]] == endpoint) or \
-                (writer[0] == "host" and writer[1] == endpoint) or (writer[0] == SUPERVISOR == endpoint)
+            writes_here = (
+                (writer[0] == "agent" and self.host_of[writer[1]] == endpoint)
+                or (writer[0] == "host" and writer[1] == endpoint)
+                or (writer[0] == SUPERVISOR == endpoint)
+            )
             if reader == endpoint:
                 del self.channels[key]
             elif writes_here:
@@ -199,8 +246,12 @@ class Network:
                     del self.channels[key]
 
     def inject_state(self, agent: int, stamp_ns: int, values: list, at_once: bool = False) -> None:
-        """A hostile writer's state in the name of ``agent`` (its own writer: no order with the
-        agent's); ``at_once``: read by every awake reader now, not whenever the adversary says."""
+        """
+        Send a hostile writer's state in the name of ``agent``.
+
+        Its own writer: no order with the agent's; ``at_once``: read by every awake reader now, not
+        whenever the adversary says.
+        """
         self.hostile_seq += 1
         writer = ("hostile", self.hostile_seq)
         self.send(writer, "state", (agent, stamp_ns, values))
@@ -229,11 +280,12 @@ class Network:
             self.advance(dt)
 
     def in_order(self, n: int) -> int:
-        """The benign adversary: the oldest channel first, time passes when nothing is queued."""
+        """Pick as the benign adversary: the oldest channel first, time passes when idle."""
         return 0 if self.deliverable() else n - 1
 
     def run(self, choose, *, max_steps: int = 200_000, until=None, faults=()) -> Record:
-        """Steps until the supervisor ends and every live host is done (or ``until()``).
+        """
+        Step until the supervisor ends and every live host is done (or ``until()``).
 
         ``faults``: (virtual time, callable(network)) applied once time reaches it.
         """
@@ -247,7 +299,9 @@ class Network:
                     and all(h.done or i in self.dead for i, h in enumerate(self.hosts)):
                 return self.record
             self.step(choose)
-        raise AssertionError(f"no end after {max_steps} steps (t = {self.now:.2f} s, sample {self.supervisor.k})")
+        raise AssertionError(
+            f"no end after {max_steps} steps (t = {self.now:.2f} s, sample {self.supervisor.k})"
+        )
 
 
 def discover_all(network: Network) -> None:
@@ -257,7 +311,7 @@ def discover_all(network: Network) -> None:
 # --- the reference: the same law, in order, with the topologies the supervisor issued ---------
 
 def issued(record: Record) -> dict[int, list[int]]:
-    """The topology ids the supervisor issued for each sample, in order (a re-issue appends)."""
+    """Return the topology ids the supervisor issued for each sample, in order."""
     ids: dict[int, list[int]] = {}
     for sample in record.samples:
         ids.setdefault(sample.k, []).append(sample.topology_id)
@@ -270,9 +324,12 @@ def final_topologies(record: Record) -> dict[tuple, int]:
 
 
 def reference_states(config, record: Record) -> dict[int, np.ndarray]:
-    """x(t_k) of every agent (agents, dimensions, n) for each sample the supervisor issued: every
-    agent stepped, with the law the nodes and the simulator share, under the input of the
-    topology it finally used for k (the last issued for k unless it never computed u_k)."""
+    """
+    Step every agent in order: x(t_k) (agents, dimensions, n) for each sample issued.
+
+    Every agent stepped, with the law the nodes and the simulator share, under the input of the
+    topology it finally used for k (the last issued for k unless it never computed u_k).
+    """
     law, _ = agent_law(config)
     ids = issued(record)
     used = final_topologies(record)
@@ -284,14 +341,19 @@ def reference_states(config, record: Record) -> dict[int, np.ndarray]:
         if k + 1 not in stamps:
             break
         h = seconds(stamps[k + 1] - stamps[k])
-        inputs = [law.input(laplacian(record.topologies[used.get((i, k), ids[k][-1])])[i:i + 1], states)[0]
-                  for i in range(config.agents)]
+        inputs = [
+            law.input(
+                laplacian(record.topologies[used.get((i, k), ids[k][-1])])[i:i + 1], states
+            )[0]
+            for i in range(config.agents)
+        ]
         states = np.stack([law.step(states[i], inputs[i], h) for i in range(config.agents)])
     return result
 
 
 def assert_inputs_match_reference(config, record: Record, alive=None) -> None:
-    """Every published state and every held input equals the in-order reference bit for bit.
+    """
+    Every published state and every held input equals the in-order reference bit for bit.
 
     Every input names a topology issued for its sample; the last one an agent still in the team
     computed is the last issued for k, or a re-issue of k + 1 (the supervisor's rebuilt team, for
@@ -307,18 +369,22 @@ def assert_inputs_match_reference(config, record: Record, alive=None) -> None:
             f"agent {published.agent_id} published a state at sample {k} off the reference"
     for held in record.inputs:
         allowed = ids[held.k] + ids.get(held.k + 1, [])[1:]
-        assert held.topology_id in allowed, \
-            f"agent {held.agent_id} computed u_{held.k} with topology {held.topology_id}, not one " \
+        assert held.topology_id in allowed, (
+            f"agent {held.agent_id} computed u_{held.k} with topology {held.topology_id}, not one "
             f"issued for sample {held.k} ({ids[held.k]}) nor a re-issue of the next"
+        )
         rows = laplacian(record.topologies[held.topology_id])
         expected = law.input(rows[held.agent_id:held.agent_id + 1], states[held.k])[0]
-        assert np.array_equal(held.held_input, expected), f"agent {held.agent_id}: u_{held.k} off the reference"
+        assert np.array_equal(
+            held.held_input, expected
+        ), f"agent {held.agent_id}: u_{held.k} off the reference"
     used = final_topologies(record)
     completed = record.ended["samples"] if record.ended else 0
     for agent in (alive if alive is not None else range(config.agents)):
         for k in range(completed - 1):
-            assert used.get((agent, k)) in [ids[k][-1], *ids.get(k + 1, [])[1:]], \
-                f"agent {agent} held u_{k} of topology {used.get((agent, k))}; the last issued is {ids[k][-1]}"
+            held = used.get((agent, k))
+            assert held in [ids[k][-1], *ids.get(k + 1, [])[1:]], (
+                f"agent {agent} held u_{k} of topology {held}; the last issued is {ids[k][-1]}")
 
 
 def heartbeat_names(record: Record) -> list[str]:

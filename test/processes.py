@@ -33,7 +33,9 @@ def finish(processes: list[subprocess.Popen], timeout: float = 90) -> list[tuple
             except subprocess.TimeoutExpired:
                 process.kill()
                 out, err = process.communicate(timeout=10)
-                raise AssertionError(f"{process.args} did not end within {timeout} s; its stderr:\n{err}") from None
+                raise AssertionError(
+                    f"{process.args} did not end within {timeout} s; its stderr:\n{err}"
+                ) from None
             results.append((process.returncode, out, err))
     finally:
         for process in processes:

@@ -25,7 +25,7 @@ from processes import end, processes_mentioning
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """A short in-process run, 2-D, switching every 3 samples, recorded."""
+    """Record a short in-process run, 2-D, switching every 3 samples."""
     config = from_mapping(dict(agents=4, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                                switch_every=3, steps=40, seed=13))
     bag = tmp_path_factory.mktemp("bags") / "run"
@@ -38,7 +38,9 @@ def _states_mcap(bag):
     states = {}
     file = next(bag.glob("*.mcap"))
     with open(file, "rb") as stream:
-        for _, channel, _, msg in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _, channel, _, msg in make_reader(
+            stream, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             if channel.topic == "/consensus/states":
                 t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
                 states[(t, msg.header.frame_id)] = (list(msg.position), list(msg.velocity))
@@ -46,7 +48,7 @@ def _states_mcap(bag):
 
 
 def _states_rosbags(bag):
-    """The same with rosbags' reader and CDR decoder."""
+    """Read the same with rosbags' reader and CDR decoder."""
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
@@ -59,7 +61,9 @@ def _states_rosbags(bag):
             t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
             states[(t, msg.header.frame_id)] = (list(msg.position), list(msg.velocity))
         # and every other topic decodes too
-        for connection, _, raw in reader.messages(connections=[c for c in reader.connections if c not in connections]):
+        for connection, _, raw in reader.messages(
+            connections=[c for c in reader.connections if c not in connections]
+        ):
             store.deserialize_cdr(raw, connection.msgtype)
     return states
 
@@ -124,7 +128,11 @@ def test_analysis_reports_missing_states(recorded, tmp_path):
         for schema, channel, message in reader.iter_messages():
             if channel.topic not in writer.topics:
                 writer.add_topic(channel.topic, schema.name, [])
-            if channel.topic == "/consensus/states" and b"agent_2" in message.data and message.log_time % 3 == 0:
+            if (
+                channel.topic == "/consensus/states"
+                and b"agent_2" in message.data
+                and message.log_time % 3 == 0
+            ):
                 continue
             writer.write(channel.topic, message.log_time, message.data)
     writer.close()
@@ -134,16 +142,35 @@ def test_analysis_reports_missing_states(recorded, tmp_path):
 
 
 def _launch(config_path, out, bag, *extra):
-    return subprocess.Popen([sys.executable, "-m", "sample_consensus.cli", "run", str(config_path), "--out", str(out),
-                             "--record", str(bag), "--paced", "--time-scale", "0.02", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(config_path),
+            "--out",
+            str(out),
+            "--record",
+            str(bag),
+            "--paced",
+            "--time-scale",
+            "0.02",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
 
 
 def _wait_for_messages(bag, count, timeout=60):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
-            info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            info = yaml.safe_load((bag / "metadata.yaml").read_text())[
+                "rosbag2_bagfile_information"
+            ]
             if info["message_count"] >= count:
                 return info
         except (OSError, TypeError, KeyError, yaml.YAMLError):
@@ -167,8 +194,11 @@ def test_sigint_midway_leaves_a_valid_bag(tmp_path):
         with open(next(bag.glob("*.mcap")), "rb") as stream:
             summary = make_reader(stream).get_summary()  # a closed file has its summary and index
         assert summary is not None and summary.statistics.message_count == info["message_count"]
-        assert len(_states_rosbags(bag)) == sum(t["message_count"] for t in info["topics_with_message_count"]
-                                                if t["topic_metadata"]["name"] == "/consensus/states")
+        assert len(_states_rosbags(bag)) == sum(
+            t["message_count"]
+            for t in info["topics_with_message_count"]
+            if t["topic_metadata"]["name"] == "/consensus/states"
+        )
         run = read_run(bag)
         assert len(run.samples) >= 30
     finally:
@@ -188,14 +218,19 @@ def test_sigterm_to_the_recorder_closes_its_bag(tmp_path):
         assert processes_mentioning(f"bag:={bag}") == []
         info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         with open(next(bag.glob("*.mcap")), "rb") as stream:
-            summary = make_reader(stream).get_summary()  # closed properly: summary and index are there
-        assert summary is not None and summary.statistics.message_count == info["message_count"] >= 200
+            summary = make_reader(
+                stream
+            ).get_summary()  # closed properly: summary and index are there
+        assert (
+            summary is not None
+            and summary.statistics.message_count == info["message_count"] >= 200
+        )
     finally:
         end(launcher, str(tmp_path))
 
 
 def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
-    """The recorder flushes every 0.5 s: what it had flushed survives SIGKILL, readable as a stream."""
+    """The recorder flushes every 0.5 s: what it flushed survives SIGKILL, readable as a stream."""
     out, bag = tmp_path / "out", tmp_path / "bag"
     launcher = _launch(CONFIG_DIR / "example1.yaml", out, bag)
     try:
@@ -203,14 +238,25 @@ def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
         (recorder,) = [pid for pid in processes_mentioning(f"bag:={bag}")]
         os.kill(recorder, signal.SIGKILL)
         killed_at = time.time_ns()
-        flushed = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        flushed = yaml.safe_load((bag / "metadata.yaml").read_text())[
+            "rosbag2_bagfile_information"
+        ]
         launcher.send_signal(signal.SIGINT)
         launcher.communicate(timeout=60)
-        messages = list(iter_messages(bag))  # streams the truncated file up to its last complete record
+        messages = list(
+            iter_messages(bag)
+        )  # streams the truncated file up to its last complete record
         assert len(messages) >= flushed["message_count"]
         last_log_time = max(t for _, t, _ in messages)
-        assert killed_at - last_log_time < 1.5e9  # flush interval 0.5 s, plus the timer's and our delay
-        stamps = {t for topic, _, msg in messages if topic == "/consensus/sample" for t in [int(msg.data[1])]}
+        assert (
+            killed_at - last_log_time < 1.5e9
+        )  # flush interval 0.5 s, plus the timer's and our delay
+        stamps = {
+            t
+            for topic, _, msg in messages
+            if topic == "/consensus/sample"
+            for t in [int(msg.data[1])]
+        }
         assert len(stamps) > 30
     finally:
         end(launcher, str(tmp_path), interrupt=False)
@@ -220,9 +266,25 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
     from sample_consensus.inspect_tools import echo, list_topics, watch
 
     domain = os.environ["ROS_DOMAIN_ID"]
-    launcher = subprocess.Popen([sys.executable, "-m", "sample_consensus.cli", "run", str(CONFIG_DIR / "example1.yaml"),
-                                 "--out", str(tmp_path), "--paced", "--time-scale", "0.05", "--domain-id", domain],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(CONFIG_DIR / "example1.yaml"),
+            "--out",
+            str(tmp_path),
+            "--paced",
+            "--time-scale",
+            "0.05",
+            "--domain-id",
+            domain,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         rows = {}
@@ -232,7 +294,9 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
                 rows.get("/consensus/sample", [0, 0, "0"])[2] == "1"
 
         while time.monotonic() < deadline and not discovered():
-            listing = io.StringIO()  # the nodes start within seconds; list until all seven are discovered
+            listing = (
+                io.StringIO()
+            )  # the nodes start within seconds; list until all seven are discovered
             assert list_topics(3.0, listing) == 0 or time.monotonic() < deadline
             rows = {line.split()[0]: line.split() for line in listing.getvalue().splitlines()[1:]}
         assert rows["/consensus/states"][1] == "sensor_msgs/msg/JointState"
@@ -241,7 +305,9 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
         printed = io.StringIO()
         assert echo("consensus/states", 3, 10.0, 32, printed) == 0
         documents = [yaml.safe_load(d) for d in printed.getvalue().split("---") if d.strip()]
-        assert len(documents) == 3 and all(d["header"]["frame_id"].startswith("agent_") for d in documents)
+        assert len(documents) == 3 and all(
+            d["header"]["frame_id"].startswith("agent_") for d in documents
+        )
         frames = io.StringIO()
         assert watch(6.0, 0.5, True, frames) == 0
         assert "run: running" in frames.getvalue() and "disagreement" in frames.getvalue()

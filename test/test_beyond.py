@@ -23,7 +23,10 @@ EXAMPLE_1 = Region(3.0, 0.3, 6.0)
 EXAMPLE_2 = Region(1.0, 5.0, 60.0)
 
 
-@pytest.mark.parametrize("region, printed, rate", [(EXAMPLE_1, [0.0009, 0.1093], 0.0043), (EXAMPLE_2, [0.0013, 0.032], 0.041)])
+@pytest.mark.parametrize(
+    "region, printed, rate",
+    [(EXAMPLE_1, [0.0009, 0.1093], 0.0043), (EXAMPLE_2, [0.0013, 0.032], 0.041)],
+)
 def test_certified_rate_of_the_papers_printed_gains(region, printed, rate):
     """With the paper's T: about 0.0043 /s (Example 1) and 0.041 /s (Example 2), to 2 digits."""
     certificate = certify(np.array(printed), design_gain(region).transform, region)
@@ -31,7 +34,7 @@ def test_certified_rate_of_the_papers_printed_gains(region, printed, rate):
 
 
 def test_single_integrator_certificate_matches_the_closed_form():
-    """x' = u, T = 1: sigma = |1 - lambda h k|, certified iff k < 2 / (lambda_max hmax)."""
+    """Certify x' = u, T = 1: sigma = |1 - lambda h k|, certified iff k < 2 / (lambda_max hmax)."""
     region = Region(0.5, 1.0, 4.0)
     a, b = model_matrices("single_integrator")
     bound = 2.0 / (region.lambda_max * region.hmax)
@@ -39,7 +42,9 @@ def test_single_integrator_certificate_matches_the_closed_form():
     assert not certify(np.array([[1.01 * bound]]), np.eye(1), region, a, b).certified
     k = 0.5 * bound
     # rate = min over h of -ln(max |1 - lambda h k|) / h; here the limit h -> 0: lambda_min k
-    assert certify(np.array([[k]]), np.eye(1), region, a, b).certified_rate == pytest.approx(region.lambda_min * k, rel=1e-6)
+    assert certify(np.array([[k]]), np.eye(1), region, a, b).certified_rate == pytest.approx(
+        region.lambda_min * k, rel=1e-6
+    )
 
 
 @pytest.mark.parametrize("region", [EXAMPLE_1, EXAMPLE_2])
@@ -47,13 +52,17 @@ def test_synthesis_beats_the_papers_design_by_half_again(region):
     result = synthesize(region)
     paper = design_gain(region)
     paper_rate = certify(paper.gain, paper.transform, region).certified_rate
-    assert result.verification.certified and result.verification.grid_points > 50 * result.grid_points
+    assert (
+        result.verification.certified and result.verification.grid_points > 50 * result.grid_points
+    )
     assert result.verification.certified_rate >= 1.5 * paper_rate
     assert prove_contraction(result.gain, result.transform, region).certified
     # independent: a fresh dense grid in h, both lambda endpoints, against exp(-alpha h)
     hs = np.linspace(1e-5, region.hmax, 5003)
     rho = contraction_factor(hs, region, result.gain, result.transform)
-    assert np.all(rho < 1) and np.all(rho <= np.exp(-0.999 * result.verification.certified_rate * hs))
+    assert np.all(rho < 1) and np.all(
+        rho <= np.exp(-0.999 * result.verification.certified_rate * hs)
+    )
 
 
 def test_rigorous_check_catches_what_a_coarse_grid_misses():
@@ -61,10 +70,14 @@ def test_rigorous_check_catches_what_a_coarse_grid_misses():
     gain = np.array([0.0005493413935484568, 0.022901166513204504])
     transform = np.array([[16.268636152694476, -10.764381541509065], [0.6185091077844418, 2.0]])
     coarse = np.linspace(0.1, 1.0, 10)
-    assert contraction_factor(coarse, region, gain, transform).max() < 1        # the coarse grid says yes
-    assert sigma_max(0.01, region.lambda_min, gain, transform) > 1              # but between 0 and 0.1 it is > 1
+    assert (
+        contraction_factor(coarse, region, gain, transform).max() < 1
+    )  # the coarse grid says yes
+    assert (
+        sigma_max(0.01, region.lambda_min, gain, transform) > 1
+    )  # but between 0 and 0.1 it is > 1
     assert not prove_contraction(gain, transform, region).certified
-    assert not certify(gain, transform, region).certified                      # the refined grid sees it too
+    assert not certify(gain, transform, region).certified  # the refined grid sees it too
 
 
 @settings(max_examples=30, deadline=None)
@@ -74,12 +87,27 @@ def test_rigorous_check_proves_algorithm_1_and_agrees_with_the_dense_grid(hmax, 
     design = design_gain(region)
     assert prove_contraction(design.gain, design.transform, region).certified
     too_strong = 20 * design.gain
-    assert prove_contraction(too_strong, design.transform, region).certified == certify(too_strong, design.transform, region).certified
+    assert (
+        prove_contraction(too_strong, design.transform, region).certified
+        == certify(too_strong, design.transform, region).certified
+    )
 
 
 def test_vehicle_model_runs_in_the_simulator_with_a_synthesised_gain():
-    config = from_mapping(dict(agents=5, dimensions=2, hmax=0.5, lambda_min=0.5, lambda_max=4.0, switch_every=5,
-                               steps=150, seed=3, model="vehicle", time_constant=0.3))
+    config = from_mapping(
+        dict(
+            agents=5,
+            dimensions=2,
+            hmax=0.5,
+            lambda_min=0.5,
+            lambda_max=4.0,
+            switch_every=5,
+            steps=150,
+            seed=3,
+            model="vehicle",
+            time_constant=0.3,
+        )
+    )
     a, b, gain, transform = resolve_controller(config)
     assert gain.shape == (1, 3) and transform.shape == (3, 3)
     certificate = certify(gain, transform, config.region, a, b)
@@ -98,13 +126,53 @@ def cli(*args):
 
 def test_certify_and_synthesize_commands_for_other_models(tmp_path):
     region = ["--hmax", 0.5, "--lambda-min", 1, "--lambda-max", 4]
-    ok = cli("certify", "--model", "single_integrator", "--gain", 0.9, "--transform", 1, *region, "--json")
+    ok = cli(
+        "certify",
+        "--model",
+        "single_integrator",
+        "--gain",
+        0.9,
+        "--transform",
+        1,
+        *region,
+        "--json",
+    )
     assert ok.returncode == 0, ok.stderr
     # -ln rho(h) / h is smallest at hmax here: rho = max(|1 - 0.45|, |1 - 1.8|) = 0.8
     assert json.loads(ok.stdout)["certified_rate"] == pytest.approx(-np.log(0.8) / 0.5, rel=1e-6)
-    assert cli("certify", "--model", "single_integrator", "--gain", 1.1, "--transform", 1, *region).returncode == 1
-    assert cli("certify", "--model", "single_integrator", "--gain", 1, 2, "--transform", 1, *region).returncode == 2
-    custom = cli("certify", "--A", 0, 1, 0, -1, "--B", 0, 1, "--gain", 0.5, 1.0, "--transform", 1, 0, 0, 1, *region, "--json")
+    assert (
+        cli(
+            "certify", "--model", "single_integrator", "--gain", 1.1, "--transform", 1, *region
+        ).returncode
+        == 1
+    )
+    assert (
+        cli(
+            "certify", "--model", "single_integrator", "--gain", 1, 2, "--transform", 1, *region
+        ).returncode
+        == 2
+    )
+    custom = cli(
+        "certify",
+        "--A",
+        0,
+        1,
+        0,
+        -1,
+        "--B",
+        0,
+        1,
+        "--gain",
+        0.5,
+        1.0,
+        "--transform",
+        1,
+        0,
+        0,
+        1,
+        *region,
+        "--json",
+    )
     assert custom.returncode in (0, 1) and "certified" in json.loads(custom.stdout)
     synthesized = cli("synthesize", "--model", "damped_double_integrator", *region, "--json")
     assert synthesized.returncode == 0, synthesized.stderr
@@ -114,12 +182,18 @@ def test_certify_and_synthesize_commands_for_other_models(tmp_path):
 
 def test_simulate_command_synthesises_the_gain_of_other_models(tmp_path):
     config = tmp_path / "vehicle.yaml"
-    config.write_text("/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    lambda_min: 0.5\n"
-                      "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: vehicle\n")
+    config.write_text(
+        "/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    "
+        "lambda_min: 0.5\n"
+        "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: "
+        "vehicle\n"
+    )
     simulated = cli("simulate", config, "--runs", 2, "--out", tmp_path / "sim")
     assert simulated.returncode == 0, simulated.stderr
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
-    assert summary["rate_bound_held"] is True and summary["lyapunov_decreased_every_sample"] is True
+    assert (
+        summary["rate_bound_held"] is True and summary["lyapunov_decreased_every_sample"] is True
+    )
 
 
 def test_synthesize_compare_refuses_a_config_of_another_region_before_solving(tmp_path):

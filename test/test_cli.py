@@ -38,15 +38,43 @@ def test_certify_exit_codes(tmp_path):
     assert bad.returncode == 2
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("design", "--hmax", 0, "--lambda-min", 1, "--lambda-max", 2), "hmax must be > 0"),
-    (("design", "--hmax", 1, "--lambda-min", 3, "--lambda-max", 2), "lambda_min must be <= lambda_max"),
-    (("design", "--hmax", "x", "--lambda-min", 1, "--lambda-max", 2), "invalid float value"),
-    (("certify", "--gain", 1, 1, "--hmax", 1, "--lambda-min", 1, "--lambda-max", 2, "--transform", 1, 1, 1, 1), "invertible"),
-    (("simulate", "missing.yaml", "--out", "x"), "cannot read"),
-    (("simulate", CONFIG_DIR / "example1.yaml", "--agents", 1, "--out", "x"), "agents: must be >= 2"),
-    (("frobnicate",), "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("design", "--hmax", 0, "--lambda-min", 1, "--lambda-max", 2), "hmax must be > 0"),
+        (
+            ("design", "--hmax", 1, "--lambda-min", 3, "--lambda-max", 2),
+            "lambda_min must be <= lambda_max",
+        ),
+        (("design", "--hmax", "x", "--lambda-min", 1, "--lambda-max", 2), "invalid float value"),
+        (
+            (
+                "certify",
+                "--gain",
+                1,
+                1,
+                "--hmax",
+                1,
+                "--lambda-min",
+                1,
+                "--lambda-max",
+                2,
+                "--transform",
+                1,
+                1,
+                1,
+                1,
+            ),
+            "invertible",
+        ),
+        (("simulate", "missing.yaml", "--out", "x"), "cannot read"),
+        (
+            ("simulate", CONFIG_DIR / "example1.yaml", "--agents", 1, "--out", "x"),
+            "agents: must be >= 2",
+        ),
+        (("frobnicate",), "invalid choice"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(args, fragment):
     out = cli(*args)
     assert out.returncode == 2

@@ -11,7 +11,16 @@ from conftest import CONFIG_DIR
 from sample_consensus.config import KEYS, from_mapping, load_config
 from sample_consensus.errors import InputError
 
-VALID = dict(agents=5, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0, switch_every=3, steps=10, seed=1)
+VALID = dict(
+    agents=5,
+    dimensions=2,
+    hmax=1.0,
+    lambda_min=0.5,
+    lambda_max=8.0,
+    switch_every=3,
+    steps=10,
+    seed=1,
+)
 
 
 def test_shipped_examples_load_with_the_papers_values():
@@ -19,7 +28,13 @@ def test_shipped_examples_load_with_the_papers_values():
     assert (one.hmax, one.lambda_min, one.lambda_max, one.switch_every) == (3.0, 0.3, 6.0, 50)
     assert one.topologies_from_file().shape == (4, one.agents, one.agents)
     two = load_config(CONFIG_DIR / "example2.yaml")
-    assert (two.agents, two.hmax, two.lambda_min, two.lambda_max, two.switch_every) == (100, 1.0, 5.0, 60.0, 50)
+    assert (two.agents, two.hmax, two.lambda_min, two.lambda_max, two.switch_every) == (
+        100,
+        1.0,
+        5.0,
+        60.0,
+        50,
+    )
     assert two.topologies_from_file() is None
 
 
@@ -50,7 +65,9 @@ def test_integer_hmax_is_accepted_as_seconds():
     ({"hmax": 1e-9}, "at least 2 ns"),
 ])
 def test_bad_values_name_key_value_and_rule(change, fragment):
-    with pytest.raises(InputError, match=fragment.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")):
+    with pytest.raises(
+        InputError, match=fragment.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")
+    ):
         from_mapping({**VALID, **change})
 
 
@@ -77,14 +94,24 @@ def test_file_layout_errors(tmp_path):
 def test_relative_topology_file_resolves_against_the_config_folder(tmp_path):
     (tmp_path / "t.yaml").write_text("topologies:\n  - [[0, 1], [1, 0]]\n")
     path = tmp_path / "c.yaml"
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {**VALID, "agents": 2, "topology_file": "t.yaml"}}}))
+    path.write_text(
+        yaml.safe_dump(
+            {"/**": {"ros__parameters": {**VALID, "agents": 2, "topology_file": "t.yaml"}}}
+        )
+    )
     config = load_config(path)
     assert config.topologies_from_file().shape == (1, 2, 2)
     assert config.parameters()["topology_file"] == str((tmp_path / "t.yaml").resolve())
 
 
-values = st.one_of(st.none(), st.booleans(), st.integers(-5, 10**6), st.floats(allow_nan=True, allow_infinity=True),
-                   st.text(max_size=5), st.lists(st.floats(), max_size=3))
+values = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
+    st.lists(st.floats(), max_size=3),
+)
 
 
 @settings(max_examples=300, deadline=None)

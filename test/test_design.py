@@ -5,7 +5,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sample_consensus.certificate import certify, contraction_factor, heatmap, sigma_max, small_h_slope
+from sample_consensus.certificate import (
+    certify,
+    contraction_factor,
+    heatmap,
+    sigma_max,
+    small_h_slope,
+)
 from sample_consensus.design import Region, consistency_holds, design_gain, paper_inequalities
 from sample_consensus.errors import InputError
 
@@ -40,20 +46,26 @@ def test_algorithm_1_steps_for_example_1_by_hand():
 def test_paper_inequalities_are_exact_and_can_fail():
     design = design_gain(EXAMPLE_2)
     assert all(design.inequalities().values())
-    too_large_k1 = paper_inequalities(EXAMPLE_2, design.mu1, design.mu2, design.bounds.a, design.k2)
+    too_large_k1 = paper_inequalities(
+        EXAMPLE_2, design.mu1, design.mu2, design.bounds.a, design.k2
+    )
     assert not too_large_k1["ineq:main1 (a > k1 > 0)"]
-    spread_too_wide = paper_inequalities(EXAMPLE_2, design.mu1, design.mu2, design.k1, design.k1 + design.bounds.d)
+    spread_too_wide = paper_inequalities(
+        EXAMPLE_2, design.mu1, design.mu2, design.k1, design.k1 + design.bounds.d
+    )
     assert not spread_too_wide["ineq:main3 (d > k2 - k1 > 0)"]
 
 
 def test_algorithm_1_can_leave_its_bounds_and_lemma_1_repairs_it():
-    """hmax = 6, lambda in [1, 3]: a + 0.9 d < c, so Algorithm 1's k1 exceeds a."""
+    """Design for hmax = 6, lambda in [1, 3]: a + 0.9 d < c, so Algorithm 1's k1 exceeds a."""
     region = Region(6.0, 1.0, 3.0)
     design = design_gain(region)
     b = design.bounds
     assert b.a + 0.9 * b.d < b.c  # computed from the bounds, independent of the design's k1
     printed_k1 = (min(b.a, b.b - 0.9 * b.d) + max(0.0, b.c - 0.9 * b.d)) / 2
-    assert not paper_inequalities(region, design.mu1, design.mu2, printed_k1, printed_k1 + 0.9 * b.d)["ineq:main1 (a > k1 > 0)"]
+    assert not paper_inequalities(
+        region, design.mu1, design.mu2, printed_k1, printed_k1 + 0.9 * b.d
+    )["ineq:main1 (a > k1 > 0)"]
     assert design.method == "Lemma 1"
     assert all(design.inequalities().values())
     assert design_gain(EXAMPLE_1).method == design_gain(EXAMPLE_2).method == "Algorithm 1"
@@ -104,8 +116,17 @@ def test_gershgorin_bound_of_the_proof_holds_pointwise(region, h_fraction, lambd
     design = design_gain(region)
     h = h_fraction * region.hmax
     lam = region.lambda_min + lambda_fraction * (region.lambda_max - region.lambda_min)
-    s = np.linalg.inv(design.transform) @ (np.array([[1, h], [0, 1]]) - lam * np.array([[h * h / 2], [h]]) @ design.gain[None, :]) @ design.transform
-    sums = [abs(s[0, 0]) + abs(s[0, 1]), abs(s[0, 0]) + abs(s[1, 0]), abs(s[1, 1]) + abs(s[0, 1]), abs(s[1, 1]) + abs(s[1, 0])]
+    s = (
+        np.linalg.inv(design.transform)
+        @ (np.array([[1, h], [0, 1]]) - lam * np.array([[h * h / 2], [h]]) @ design.gain[None, :])
+        @ design.transform
+    )
+    sums = [
+        abs(s[0, 0]) + abs(s[0, 1]),
+        abs(s[0, 0]) + abs(s[1, 0]),
+        abs(s[1, 1]) + abs(s[0, 1]),
+        abs(s[1, 1]) + abs(s[1, 0]),
+    ]
     assert max(sums) < 1.0
     assert sigma_max(h, lam, design.gain, design.transform) <= max(sums) + 1e-12
 
@@ -123,7 +144,9 @@ def test_small_h_slope_matches_the_numerical_derivative():
     design = design_gain(EXAMPLE_1)
     h = 1e-7
     numerical = (contraction_factor(h, EXAMPLE_1, design.gain, design.transform) - 1.0) / h
-    assert numerical == pytest.approx(small_h_slope(EXAMPLE_1, design.gain, design.transform), rel=1e-3)
+    assert numerical == pytest.approx(
+        small_h_slope(EXAMPLE_1, design.gain, design.transform), rel=1e-3
+    )
 
 
 def test_certificate_rejects_gains_that_do_not_contract():

@@ -58,4 +58,9 @@ def test_consensus_input_is_the_papers_sum_over_neighbours():
     team = consensus_input(gain, laplacian(w), p, v)
     np.testing.assert_allclose(team, expected, rtol=1e-12, atol=1e-14)
     for i in range(n):  # an agent with only its own Laplacian row gets the same input
-        np.testing.assert_allclose(consensus_input(gain, laplacian(w)[i:i + 1], p, v)[0], expected[i], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            consensus_input(gain, laplacian(w)[i:i + 1], p, v)[0],
+            expected[i],
+            rtol=1e-12,
+            atol=1e-14,
+        )

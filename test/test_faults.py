@@ -21,7 +21,16 @@ from sample_consensus.launch import run_in_process, wait_until_started
 from sample_consensus.simulate import simulate
 from processes import end, processes_mentioning
 
-CONFIG = dict(agents=5, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0, switch_every=4, steps=60, seed=17)
+CONFIG = dict(
+    agents=5,
+    dimensions=2,
+    hmax=1.0,
+    lambda_min=0.5,
+    lambda_max=8.0,
+    switch_every=4,
+    steps=60,
+    seed=17,
+)
 
 
 def matches_simulator(supervisor, config):
@@ -33,7 +42,7 @@ def matches_simulator(supervisor, config):
 
 
 def joint_state(index, stamp_ns, position, velocity):
-    """A state message of any shape, as a faulty or hostile node could send it."""
+    """Make a state message of any shape, as a faulty or hostile node could send it."""
     msg = JointState(position=position, velocity=velocity)
     msg.header.stamp = protocol.stamp(stamp_ns)
     msg.header.frame_id = protocol.agent_name(index)
@@ -45,9 +54,15 @@ class Intruder(Node):
 
     def __init__(self, context, name="intruder"):
         super().__init__(name, context=context)
-        self.publisher = self.create_publisher(JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
-        self.create_subscription(UInt64MultiArray, protocol.SAMPLE_TOPIC, self.on_sample, protocol.STREAM_READER_QOS)
-        self.create_subscription(JointState, protocol.STATES_TOPIC, self.on_state, protocol.STREAM_READER_QOS)
+        self.publisher = self.create_publisher(
+            JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS
+        )
+        self.create_subscription(
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, self.on_sample, protocol.STREAM_READER_QOS
+        )
+        self.create_subscription(
+            JointState, protocol.STATES_TOPIC, self.on_state, protocol.STREAM_READER_QOS
+        )
         self.echoed = set()
 
     def on_sample(self, msg):
@@ -66,8 +81,12 @@ class Intruder(Node):
 
     def on_state(self, msg):
         key = (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if msg.header.frame_id.startswith("agent_") and key not in self.echoed and len(msg.position) == 2 \
-                and all(np.isfinite(msg.position)):
+        if (
+            msg.header.frame_id.startswith("agent_")
+            and key not in self.echoed
+            and len(msg.position) == 2
+            and all(np.isfinite(msg.position))
+        ):
             self.echoed.add(key)
             self.publisher.publish(msg)  # an exact duplicate of a real agent's sample
 
@@ -90,13 +109,19 @@ def test_hostile_states_are_dropped_and_change_nothing():
 
 def test_an_impostor_node_named_like_an_agent_is_detected():
     config = from_mapping(CONFIG)
-    supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")])
+    supervisor = run_in_process(
+        config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")]
+    )
     events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
     assert any(e["node"] == "/agent_3" and e["publishers"] == 2 for e in events)
 
 
 def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stays_nameless():
-    from sample_consensus.lockstep.supervisor import UNNAMED_CHECKS, UNNAMED_NODE, SupervisorMachine
+    from sample_consensus.lockstep.supervisor import (
+        UNNAMED_CHECKS,
+        UNNAMED_NODE,
+        SupervisorMachine,
+    )
 
     supervisor = SupervisorMachine(from_mapping(CONFIG))
     supervisor.phase = supervisor.phase.RUNNING
@@ -112,11 +137,13 @@ def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stay
 
 
 class TopologyInjector(Node):
-    """Publishes, under the ids the supervisor will use, topologies outside the certified region."""
+    """Publishes, under the ids the supervisor will use, topologies outside the region."""
 
     def __init__(self, context, config):
         super().__init__("injector", context=context)
-        self.publisher = self.create_publisher(Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS)
+        self.publisher = self.create_publisher(
+            Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS
+        )
         ring = np.roll(np.eye(config.agents), 1, axis=1)
         too_strong = 10.0 * (ring + ring.T)          # lambda_N = 40 > lambda_max = 8
         for topology_id in range(0, 20):
@@ -125,7 +152,9 @@ class TopologyInjector(Node):
 
 def test_a_foreign_topology_outside_the_region_is_refused_by_every_agent():
     config = from_mapping(CONFIG)
-    supervisor = run_in_process(config, timeout=60, guests=lambda context: [TopologyInjector(context, config)])
+    supervisor = run_in_process(
+        config, timeout=60, guests=lambda context: [TopologyInjector(context, config)]
+    )
     assert supervisor.report["outcome"] == "finished"
     matches_simulator(supervisor, config)  # every agent kept the valid topology
     drops = supervisor.report["agent_drops"]
@@ -155,18 +184,39 @@ def _write_config(tmp_path, steps):
 
 def _launch(tmp_path, config, *extra):
     out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out),
-                                "--paced", "--time-scale", "0.01", *extra],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(config),
+            "--out",
+            str(out),
+            "--paced",
+            "--time-scale",
+            "0.01",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     return process, out
 
 
 def _pid_of(marker, run, timeout=60):
-    """The PID of the process of this test's ``run`` folder whose command line has ``marker``:
-    never one of another run on the host (a kill test once killed a parallel run's agent)."""
+    """
+    Return the PID of this test's ``run`` whose command line has ``marker``.
+
+    Never one of another run on the host (a kill test once killed a parallel run's agent).
+    """
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        pids = [pid for pid in processes_mentioning(marker) if pid in processes_mentioning(str(run))]
+        pids = [
+            pid for pid in processes_mentioning(marker) if pid in processes_mentioning(str(run))
+        ]
         if pids:
             return pids[0]
         time.sleep(0.05)
@@ -212,8 +262,14 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
         assert summary["team"] == [0, 1, 2, 3, 5]
         (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
         rebuilt = [e for e in summary["events"] if e["event"] == "topology rebuilt"]
-        assert rebuilt and rebuilt[0]["sample"] == lost["sample"] and rebuilt[0]["agents"] == [0, 1, 2, 3, 5]
-        assert summary["lyapunov_decreased_every_sample"] is True   # from the rebuild on, over the team
+        assert (
+            rebuilt
+            and rebuilt[0]["sample"] == lost["sample"]
+            and rebuilt[0]["agents"] == [0, 1, 2, 3, 5]
+        )
+        assert (
+            summary["lyapunov_decreased_every_sample"] is True
+        )  # from the rebuild on, over the team
         data = np.load(out / "trajectories.npz")
         d = data["disagreement"][0]
         assert d[-1] < 1e-3 * d[lost["sample"]]
@@ -224,7 +280,7 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
 
 
 def _first_line(stream, timeout: float) -> str:
-    """The first line a child writes, or AssertionError after ``timeout`` s."""
+    """Read the first line a child writes, or raise AssertionError after ``timeout`` s."""
     import selectors
 
     with selectors.DefaultSelector() as selector:
@@ -234,28 +290,65 @@ def _first_line(stream, timeout: float) -> str:
 
 
 def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
-    """Killed once the run has started (its first progress line): before sample 0 an agent waits
-    for its start timeout instead (a fixed 6 s sleep was before sample 0 on a loaded machine)."""
+    """
+    Kill the supervisor once the run has started (its first progress line).
+
+    Before sample 0 an agent waits for its start timeout instead (a fixed 6 s sleep was before
+    sample 0 on a loaded machine).
+    """
     config = _write_config(tmp_path, 3000)
     out = tmp_path / "manual"
     env = {**os.environ}
     ros = ["--ros-args", "--params-file", str(config)]
-    supervisor = subprocess.Popen([sys.executable, "-m", "sample_consensus.supervisor", *ros, "-p", "paced:=true",
-                                   "-p", "time_scale:=0.01", "-p", f"out_dir:={out}"], env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    agents = [subprocess.Popen([sys.executable, "-m", "sample_consensus.agent", "--ids", str(i), *ros,
-                                "-p", "supervisor_timeout:=2.0"], env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(6)]
+    supervisor = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.supervisor",
+            *ros,
+            "-p",
+            "paced:=true",
+            "-p",
+            "time_scale:=0.01",
+            "-p",
+            f"out_dir:={out}",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    agents = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sample_consensus.agent",
+                "--ids",
+                str(i),
+                *ros,
+                "-p",
+                "supervisor_timeout:=2.0",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(6)
+    ]
     try:
         assert '"progress": 0' in _first_line(supervisor.stdout, timeout=60)
         time.sleep(1.0)  # a second of running
-        assert all(a.poll() is None for a in agents), "agents ended before the supervisor was killed"
+        assert all(
+            a.poll() is None for a in agents
+        ), "agents ended before the supervisor was killed"
         supervisor.kill()
         killed_at = time.monotonic()
         for agent in agents:
             agent.wait(timeout=30)
         elapsed = time.monotonic() - killed_at
-        assert elapsed < 2.0 + 3.0          # supervisor_timeout plus the 0.5 s heartbeat and a margin
+        assert elapsed < 2.0 + 3.0  # supervisor_timeout plus the 0.5 s heartbeat and a margin
         for agent in agents:
             assert agent.returncode == 1
             assert "supervisor silent for 2.0 s; holding zero input" in agent.stderr.read()
@@ -283,8 +376,12 @@ def test_bad_config_is_refused_before_any_process_starts(tmp_path, change, fragm
     config = tmp_path / "bad.yaml"
     config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
     out = tmp_path / "out"
-    result = subprocess.run([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out)],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and fragment in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
     assert not out.exists()  # nothing was started, nothing written

@@ -22,26 +22,38 @@ floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.one_of(
-    st.lists(st.lists(floats, min_size=0, max_size=5), min_size=0, max_size=5),
-    st.integers(1, 6).flatmap(lambda n: st.lists(st.lists(st.floats(-1, 5), min_size=n, max_size=n), min_size=n, max_size=n)),
-))
+@given(
+    st.one_of(
+        st.lists(st.lists(floats, min_size=0, max_size=5), min_size=0, max_size=5),
+        st.integers(1, 6).flatmap(
+            lambda n: st.lists(
+                st.lists(st.floats(-1, 5), min_size=n, max_size=n), min_size=n, max_size=n
+            )
+        ),
+    )
+)
 def test_topology_validator(matrix):
     for validate in (validate_topology, validate_team_topology):
         try:
             spectrum = validate(matrix, REGION)
         except InputError:
             continue
-        assert np.all(spectrum >= REGION.lambda_min * (1 - 1e-9)) and np.all(spectrum <= REGION.lambda_max * (1 + 1e-9))
+        assert np.all(spectrum >= REGION.lambda_min * (1 - 1e-9)) and np.all(
+            spectrum <= REGION.lambda_max * (1 + 1e-9)
+        )
 
 
 yaml_text = st.one_of(
     st.text(max_size=200),
     st.builds(lambda body: "/**:\n  ros__parameters:\n" + body, st.text(max_size=200)),
-    st.builds(lambda k, v: f"/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 1.0\n"
-                           f"    lambda_min: 0.5\n    lambda_max: 4.0\n    switch_every: 2\n    steps: 5\n    seed: 1\n"
-                           f"    {k}: {v}\n", st.sampled_from(["agents", "hmax", "gain", "topology_file", "seed", "x"]),
-              st.text(alphabet="[]{}0123456789.-e,: abc\"'", max_size=20)),
+    st.builds(
+        lambda k, v: f"/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 1.0\n"
+        "    lambda_min: 0.5\n    lambda_max: 4.0\n    switch_every: 2\n    steps: 5\n    seed: "
+        "1\n"
+        f"    {k}: {v}\n",
+        st.sampled_from(["agents", "hmax", "gain", "topology_file", "seed", "x"]),
+        st.text(alphabet="[]{}0123456789.-e,: abc\"'", max_size=20),
+    ),
 )
 
 
@@ -80,10 +92,19 @@ def test_sample_decoder(data):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.text(max_size=12), st.integers(0, 8), st.integers(0, 8), st.sampled_from(["64FC1", "mono8", "", "64FC2"]),
-       st.integers(0, 80), st.binary(max_size=600), st.integers(0, 1))
+@given(
+    st.text(max_size=12),
+    st.integers(0, 8),
+    st.integers(0, 8),
+    st.sampled_from(["64FC1", "mono8", "", "64FC2"]),
+    st.integers(0, 80),
+    st.binary(max_size=600),
+    st.integers(0, 1),
+)
 def test_topology_decoder(frame, height, width, encoding, step, data, bigendian):
-    msg = Image(height=height, width=width, encoding=encoding, step=step, data=data, is_bigendian=bigendian)
+    msg = Image(
+        height=height, width=width, encoding=encoding, step=step, data=data, is_bigendian=bigendian
+    )
     msg.header.frame_id = frame
     try:
         topology_id, _, weights = protocol.decode_topology(msg, 3)
@@ -119,15 +140,32 @@ def test_a_fuzzed_agent_state_example_is_refused_clearly():
         raise AssertionError("a NaN state was accepted")
 
 
-names = st.lists(st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=6),
-                 max_size=4)
+names = st.lists(
+    st.text(
+        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
+        max_size=6,
+    ),
+    max_size=4,
+)
 any_floats = st.lists(st.floats(allow_nan=False), max_size=5)
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12), names,
-       any_floats, any_floats, any_floats, st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
-def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(frame, name, position, velocity, effort, sec, nanosec):
+@given(
+    st.text(
+        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
+        max_size=12,
+    ),
+    names,
+    any_floats,
+    any_floats,
+    any_floats,
+    st.integers(-(2**31), 2**31 - 1),
+    st.integers(0, 2**32 - 1),
+)
+def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
+    frame, name, position, velocity, effort, sec, nanosec
+):
     """The hand reader against rclpy's own deserialisation, on rclpy's own serialisation."""
     msg = JointState(name=name, position=position, velocity=velocity, effort=effort)
     msg.header.frame_id = frame
@@ -135,11 +173,16 @@ def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(frame, name, position
     data = serialize_message(msg)
     expected = deserialize_message(data, JointState)
     fields = decode_joint_state(data)
-    assert (fields.sec, fields.nanosec, fields.frame_id) == (expected.header.stamp.sec, expected.header.stamp.nanosec,
-                                                             expected.header.frame_id)
+    assert (fields.sec, fields.nanosec, fields.frame_id) == (
+        expected.header.stamp.sec,
+        expected.header.stamp.nanosec,
+        expected.header.frame_id,
+    )
     assert fields.name == list(expected.name) and fields.position == list(expected.position)
     assert fields.velocity == list(expected.velocity) and fields.effort == list(expected.effort)
-    for cut in range(len(data)):  # a truncated message is refused or, cut in the padding, read the same
+    for cut in range(
+        len(data)
+    ):  # a truncated message is refused or, cut in the padding, read the same
         try:
             assert decode_joint_state(data[:cut]) == fields
         except InputError:
@@ -160,9 +203,15 @@ def test_cdr_reader_reads_a_big_endian_joint_state():
     """Written by hand from the CDR rules: fields aligned from the end of the 4-byte header."""
     import struct
 
-    body = struct.pack(">iI", 7, 9) + struct.pack(">I", 8) + b"agent_1\x00"     # stamp, frame id (offset 8..19)
-    body += struct.pack(">I", 1) + struct.pack(">I", 2) + b"x\x00" + b"\x00\x00"  # one name, padded to 32
-    body += struct.pack(">I", 1) + b"\x00" * 4 + struct.pack(">d", 1.5)          # position, aligned to 40
-    body += struct.pack(">I", 0) + struct.pack(">I", 1) + struct.pack(">d", -2.0)  # no velocity; effort at 56
+    body = (
+        struct.pack(">iI", 7, 9) + struct.pack(">I", 8) + b"agent_1\x00"
+    )  # stamp, frame id (offset 8..19)
+    body += (
+        struct.pack(">I", 1) + struct.pack(">I", 2) + b"x\x00" + b"\x00\x00"
+    )  # one name, padded to 32
+    body += struct.pack(">I", 1) + b"\x00" * 4 + struct.pack(">d", 1.5)  # position, aligned to 40
+    body += (
+        struct.pack(">I", 0) + struct.pack(">I", 1) + struct.pack(">d", -2.0)
+    )  # no velocity; effort at 56
     fields = decode_joint_state(b"\x00\x00\x00\x00" + body)
     assert fields == (7, 9, "agent_1", ["x"], [1.5], [], [-2.0])

@@ -40,8 +40,12 @@ def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
 
 
 def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_path):
-    """The usual multi-robot layout (robot_<i>/…) with `name:=`-style renames: the team topics are
-    absolute and an agent's identity is its agent_id, so the run is the simulator's."""
+    """
+    Run the usual multi-robot layout (robot_<i>/...) with `name:=`-style renames.
+
+    The team topics are absolute and an agent's identity is its agent_id, so the run is the
+    simulator's.
+    """
     config = from_mapping(dict(agents=4, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                                switch_every=3, steps=40, seed=5))
     options = RunOptions(out=tmp_path, start_timeout=60, namespace="robot_{i}",
@@ -54,7 +58,9 @@ def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
-    assert summary["agent_nodes"] == {f"agent_{i}": f"/robot_{i}/consensus_agent" for i in range(4)}
+    assert summary["agent_nodes"] == {
+        f"agent_{i}": f"/robot_{i}/consensus_agent" for i in range(4)
+    }
 
 
 def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_process(tmp_path):
@@ -67,8 +73,12 @@ def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_p
 
 
 def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp_path):
-    """Agent 4 never comes (this host does not run it): every start fails; the launcher starts
-    everything once more, then fails with both reasons in the summary, nothing left running."""
+    """
+    Retry a start that fails, once: agent 4 never comes (this host does not run it).
+
+    Every start fails; the launcher starts everything once more, then fails with both reasons in
+    the summary, nothing left running.
+    """
     config = from_mapping(dict(agents=5, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                                switch_every=3, steps=20, seed=21))
     options = RunOptions(out=tmp_path, start_timeout=2.0, agent_ids=[0, 1, 2, 3])
@@ -86,13 +96,29 @@ def test_ctrl_c_ends_every_child(tmp_path):
     out = tmp_path / "run"
     config = Path(__file__).resolve().parents[1] / "config" / "example1.yaml"
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--paced", "--time-scale", "0.05",
-         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(config),
+            "--paced",
+            "--time-scale",
+            "0.05",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and len(processes_mentioning(str(out))) < 8:
             time.sleep(0.1)
-        assert len(processes_mentioning(str(out))) >= 7, "supervisor and six agents never all started"
+        assert (
+            len(processes_mentioning(str(out))) >= 7
+        ), "supervisor and six agents never all started"
         time.sleep(1.0)
         launcher.send_signal(signal.SIGINT)
         _, stderr = launcher.communicate(timeout=60)
@@ -108,8 +134,24 @@ def test_ctrl_c_ends_every_child(tmp_path):
 
 def test_run_command_writes_summary_and_trajectories(tmp_path):
     config = Path(__file__).resolve().parents[1] / "config" / "example1.yaml"
-    out = subprocess.run([sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--steps", "40",
-                          "--seed", "9", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(config),
+            "--steps",
+            "40",
+            "--seed",
+            "9",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     for key in ("final_disagreement", "samples", "wall_time_s", "samples_per_second", "K", "seed"):

@@ -19,7 +19,9 @@ def test_ros2_run_finds_every_executable_through_the_ament_index(name):
     path = Path(get_package_prefix("sample_consensus")) / "lib" / "sample_consensus" / name
     assert os.access(path, os.X_OK), f"{path} is not an executable"
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    result = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=60, env=env)
+    result = subprocess.run(
+        [str(path), "--help"], capture_output=True, text=True, timeout=60, env=env
+    )
     assert result.returncode == 0, result.stderr[-500:]
     assert result.stdout.startswith("usage:")
 
@@ -30,12 +32,14 @@ def test_the_launch_file_is_installed_with_the_package():
 
 
 def _team(arguments: dict):
-    """The actions the launch file's OpaqueFunction makes for these launch arguments."""
+    """Make the actions the launch file's OpaqueFunction makes for these launch arguments."""
     launch = pytest.importorskip("launch", reason="ROS 2 launch is not installed (not on PyPI)")
     pytest.importorskip("launch_ros", reason="launch_ros is not installed (not on PyPI)")
     from launch.launch_description_sources import get_launch_description_from_python_launch_file
 
-    description = get_launch_description_from_python_launch_file(str(REPO / "launch" / "team.launch.py"))
+    description = get_launch_description_from_python_launch_file(
+        str(REPO / "launch" / "team.launch.py")
+    )
     context = launch.LaunchContext()
     for name, value in arguments.items():
         context.launch_configurations[name] = value

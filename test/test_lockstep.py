@@ -1,6 +1,9 @@
-"""The lockstep machines under adversarial schedules: message orders, duplicates, hostile senders,
-crashes, freezes. The reference is the same law stepped in order with the topologies the
-supervisor issued (``lockstep_harness.reference_states``), itself checked against ``simulate``.
+"""
+Test the lockstep machines under adversarial schedules.
+
+Message orders, duplicates, hostile senders, crashes, freezes. The reference is the same law
+stepped in order with the topologies the supervisor issued (``lockstep_harness.reference_states``),
+itself checked against ``simulate``.
 """
 
 import random
@@ -23,8 +26,18 @@ TIMEOUT = 1.0
 
 
 def team(agents=5, steps=12, switch_every=1, seed=7, dimensions=2):
-    return from_mapping(dict(agents=agents, dimensions=dimensions, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
-                             switch_every=switch_every, steps=steps, seed=seed))
+    return from_mapping(
+        dict(
+            agents=agents,
+            dimensions=dimensions,
+            hmax=1.0,
+            lambda_min=0.5,
+            lambda_max=8.0,
+            switch_every=switch_every,
+            steps=steps,
+            seed=seed,
+        )
+    )
 
 
 def network(config, groups=None, policy="abort", latency=0.1, **agent_options):
@@ -85,10 +98,21 @@ def test_the_in_order_reference_is_the_simulator():
     assert_inputs_match_reference(config, record)
 
 
-@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(data=st.data(), agents=st.integers(2, 8), switch_every=st.integers(1, 3), seed=st.integers(0, 50))
-def test_any_message_order_gives_the_reference_inputs_and_finishes(data, agents, switch_every, seed):
-    """Properties: inputs bit for bit; no deadlock (the run finishes); no loss, no refused message."""
+@settings(
+    max_examples=1000,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(
+    data=st.data(),
+    agents=st.integers(2, 8),
+    switch_every=st.integers(1, 3),
+    seed=st.integers(0, 50),
+)
+def test_any_message_order_gives_the_reference_inputs_and_finishes(
+    data, agents, switch_every, seed
+):
+    """Properties: inputs bit for bit; no deadlock (the run ends); no loss, no refused message."""
     config = team(agents, steps=8, switch_every=switch_every, seed=seed, dimensions=1)
     net = network(config, data.draw(partitions(agents), label="processes"))
     record = net.run(Adversary(data))
@@ -98,11 +122,17 @@ def test_any_message_order_gives_the_reference_inputs_and_finishes(data, agents,
     assert_inputs_match_reference(config, record)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=200,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(data=st.data(), agents=st.integers(2, 6), seed=st.integers(0, 50))
 def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, seed):
     config = team(agents, steps=4, seed=seed, dimensions=1)
-    net = Network(config, [[i] for i in range(agents)], supervisor_options=dict(agent_timeout=TIMEOUT))
+    net = Network(
+        config, [[i] for i in range(agents)], supervisor_options=dict(agent_timeout=TIMEOUT)
+    )
     order = data.draw(st.permutations(range(agents)))
     for host in order:
         for _ in range(data.draw(st.integers(0, 30))):
@@ -115,7 +145,7 @@ def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, 
 
 
 def replay(net, data):
-    """The adversary may replay any message sent so far, as a hostile writer of its own."""
+    """Replay any message sent so far, as a hostile writer of its own."""
     sent = [m for queue in net.channels.values() for m in queue]
     if sent:
         message = sent[data.draw(st.integers(0, len(sent) - 1))]
@@ -124,28 +154,50 @@ def replay(net, data):
 
 
 def forge(net, data, config):
-    """A message the protocol can refute: a state at an instant that is no sample, at a sample
-    far ahead of the lockstep (read while it still is) or long past; a topology outside the
-    region. (A forged state of the very instant a reader needs, read before the genuine one,
-    cannot be told from it without authentication: the README says so.)"""
+    """
+    Send a message the protocol can refute.
+
+    A state at an instant that is no sample, at a sample far ahead of the lockstep (read while it
+    still is) or long past; a topology outside the region. (A forged state of the very instant a
+    reader needs, read before the genuine one, cannot be told from it without authentication: the
+    README says so.)
+    """
     stamps = [int(s) for s in net.supervisor.stamps_ns]
     agent = data.draw(st.integers(0, config.agents - 1))
     k = max(net.supervisor.k, 0)
     kind = data.draw(st.sampled_from(["not a sample", "ahead", "past", "topology"]))
-    values = [float(v) for v in data.draw(st.lists(st.floats(-1e3, 1e3), min_size=config.dimensions * 2,
-                                                   max_size=config.dimensions * 2))]
+    values = [
+        float(v)
+        for v in data.draw(
+            st.lists(
+                st.floats(-1e3, 1e3),
+                min_size=config.dimensions * 2,
+                max_size=config.dimensions * 2,
+            )
+        )
+    ]
     if kind == "not a sample":
-        net.inject_state(agent, stamps[min(k, len(stamps) - 1)] + data.draw(st.integers(1, 10 ** 6)), values)
+        net.inject_state(
+            agent, stamps[min(k, len(stamps) - 1)] + data.draw(st.integers(1, 10**6)), values
+        )
     elif kind == "ahead" and k + 3 < len(stamps):
-        net.inject_state(agent, stamps[data.draw(st.integers(k + 3, len(stamps) - 1))], values, at_once=True)
+        net.inject_state(
+            agent, stamps[data.draw(st.integers(k + 3, len(stamps) - 1))], values, at_once=True
+        )
     elif kind == "past" and k > 6:
         net.inject_state(agent, stamps[data.draw(st.integers(0, k - 6))], values)
     elif kind == "topology":
         ring = np.roll(np.eye(config.agents), 1, axis=1)
-        net.inject_topology(net.supervisor.topology_id + data.draw(st.integers(0, 3)), 50.0 * (ring + ring.T))
+        net.inject_topology(
+            net.supervisor.topology_id + data.draw(st.integers(0, 3)), 50.0 * (ring + ring.T)
+        )
 
 
-@settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=600,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_duplicates_and_hostile_messages_never_change_an_input(data, agents, seed):
     config = team(agents, steps=12, switch_every=2, seed=seed)
@@ -165,20 +217,32 @@ def test_duplicates_and_hostile_messages_never_change_an_input(data, agents, see
 # --- exhaustive: every delivery order at each agent of a team of three ------------------------
 
 def machine_state(machine):
-    return (machine.last_stamp_ns, tuple(machine.pending_samples), machine.current, machine.taken,
-            tuple(sorted(machine.rows)), tuple((s, tuple(sorted(v))) for s, v in sorted(machine.neighbour_states.items())),
-            machine.state.tobytes(), machine.held_input.tobytes(), machine.finished, tuple(sorted(machine.dropped)))
+    return (
+        machine.last_stamp_ns,
+        tuple(machine.pending_samples),
+        machine.current,
+        machine.taken,
+        tuple(sorted(machine.rows)),
+        tuple((s, tuple(sorted(v))) for s, v in sorted(machine.neighbour_states.items())),
+        machine.state.tobytes(),
+        machine.held_input.tobytes(),
+        machine.finished,
+        tuple(sorted(machine.dropped)),
+    )
 
 
 @pytest.mark.parametrize("agent", range(3))
 def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
-    """Exhaustive, one agent process at a time. As long as the others are correct, what a process
-    receives is fixed: the samples, the topologies (a switch at every sample), each neighbour's
-    states and the echo of its own, each stream in order. Every interleaving is tried that
-    causality allows (a message of sample k exists only once this agent has published t_{k-1}:
-    the supervisor waits for it), every output is checked as it is made, and every order must end
-    with u_k held for every k. By induction over samples, a team of correct processes is then
-    correct in every order. Paths that reach the same positions and machine state are merged.
+    """
+    Exhaustive, one agent process at a time.
+
+    As long as the others are correct, what a process receives is fixed: the samples, the
+    topologies (a switch at every sample), each neighbour's states and the echo of its own, each
+    stream in order. Every interleaving is tried that causality allows (a message of sample k
+    exists only once this agent has published t_{k-1}: the supervisor waits for it), every output
+    is checked as it is made, and every order must end with u_k held for every k. By induction over
+    samples, a team of correct processes is then correct in every order. Paths that reach the same
+    positions and machine state are merged.
     """
     import copy
 
@@ -219,7 +283,11 @@ def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
         positions, host, published = stack.pop()
         machine = host.agents[0]
         if all(p == len(stream) for p, stream in zip(positions, streams)):
-            assert machine.taken is not None and machine.taken[0] == config.steps and not machine.dropped
+            assert (
+                machine.taken is not None
+                and machine.taken[0] == config.steps
+                and not machine.dropped
+            )
             leaves += 1
             continue
         for index, stream in enumerate(streams):
@@ -249,8 +317,12 @@ def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
 # --- stalls, crashes, a supervisor that dies -------------------------------------------------
 
 def freeze(endpoint, start, duration, first_tick=False):
-    """``endpoint`` stops at ``start`` for ``duration`` s; at resume, optionally a tick of it
-    before anything queued for it is read (what the EventsExecutor may do)."""
+    """
+    Freeze ``endpoint`` at ``start`` for ``duration`` s.
+
+    At resume, optionally a tick of it before anything queued for it is read (what the
+    EventsExecutor may do).
+    """
     def stop(net):
         net.frozen.add(endpoint)
 
@@ -261,16 +333,21 @@ def freeze(endpoint, start, duration, first_tick=False):
     return [(start, stop), (start + duration, resume)]
 
 
-@pytest.mark.parametrize("awake_clock", [True, False], ids=["awake clock", "wall clock (before the fix)"])
+@pytest.mark.parametrize(
+    "awake_clock", [True, False], ids=["awake clock", "wall clock (before the fix)"]
+)
 def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatch):
-    """The CI failure: the judge stalls (2.5 s here), resumes and judges before reading its queue.
+    """
+    The CI failure: the judge stalls (2.5 s here), resumes and judges before reading its queue.
 
     On the wall clock (and without the deafness guard) every agent looks silent for the whole
     stall: healthy agents are lost (the fixed bug, kept here to show that the schedule reproduces
     it). On the awake clock the stall is the supervisor's own, and nobody is lost.
     """
     if not awake_clock:   # and the deafness guard, which also sees a frozen judge hear nobody
-        monkeypatch.setattr("sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"),))
+        monkeypatch.setattr(
+            "sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"),)
+        )
         monkeypatch.setattr("sample_consensus.lockstep.supervisor.DEAF_AFTER", float("inf"))
     config = team(6, steps=400)
     net = network(config, policy="drop", supervisor_timeout=5.0)
@@ -284,9 +361,13 @@ def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatc
 
 @pytest.mark.parametrize("seed", range(6))
 def test_a_supervisor_that_reads_nothing_for_a_while_loses_only_the_dead_agent(seed):
-    """Seen in CI after a SIGKILL: the supervisor ticks on but reads nothing for over the timeout,
-    so every agent looks silent, and every agent was lost ("fewer than two agents left"). Hearing
-    nobody is the judge's own deafness: only the agent that really died is lost."""
+    """
+    Lose only the agent that really died when the supervisor reads nothing for a while.
+
+    Seen in CI after a SIGKILL: the supervisor ticks on but reads nothing for over the timeout, so
+    every agent looks silent, and every agent was lost ("fewer than two agents left"). Hearing
+    nobody is the judge's own deafness.
+    """
     config = team(6, steps=400)
     victim = seed % 6
     net = network(config, policy="drop", supervisor_timeout=5.0)
@@ -295,7 +376,9 @@ def test_a_supervisor_that_reads_nothing_for_a_while_loses_only_the_dead_agent(s
         n.crash(victim, lambda m: 0)
         n.deaf.add(SUPERVISOR)
 
-    record = net.run(seeded(seed), faults=[(1.0, crash_and_deafen), (2.5, lambda n: n.deaf.discard(SUPERVISOR))])
+    record = net.run(
+        seeded(seed), faults=[(1.0, crash_and_deafen), (2.5, lambda n: n.deaf.discard(SUPERVISOR))]
+    )
     assert record.ended["outcome"] == "finished", record.ended["reason"]
     assert record.ended["lost_agents"] == [victim]
     assert_inputs_match_reference(config, record, alive=[i for i in range(6) if i != victim])
@@ -314,8 +397,12 @@ def test_an_agent_frozen_shorter_than_the_timeout_is_not_lost(seed):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(seed):
-    """Lost, the team goes on without it; on resume it learns it was dropped and says nothing
-    that could end the run (no 'supervisor silent' error)."""
+    """
+    Let a frozen agent be lost, and the team go on without it.
+
+    On resume it learns it was dropped and says nothing that could end the run (no 'supervisor
+    silent' error).
+    """
     config = team(5, steps=300)
     frozen = seed % 5
     net = network(config, policy="drop", supervisor_timeout=2.0)
@@ -324,15 +411,25 @@ def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(see
     assert record.ended["lost_agents"] == [frozen]
     machine = net.hosts[frozen].agents[0]
     assert machine.finished and machine.failure is None
-    assert not [r for name, r in record.reports if name == f"agent_{frozen}" and r.level == Level.ERROR]
+    assert not [
+        r for name, r in record.reports if name == f"agent_{frozen}" and r.level == Level.ERROR
+    ]
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=400,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, agents, seed):
-    """Crash at any event (a prefix of what it sent arrives); drop policy: the others finish with
-    the rebuilt topology, bit for bit; loss declared within timeout + one heartbeat period."""
+    """
+    Crash at any event (a prefix of what it sent arrives).
+
+    Drop policy: the others finish with the rebuilt topology, bit for bit; loss declared within
+    timeout + one heartbeat period.
+    """
     config = team(agents, steps=60, switch_every=3, seed=seed)
     groups = [[i] for i in range(agents)]
     net = network(config, groups, policy="drop", supervisor_timeout=5.0)
@@ -354,9 +451,14 @@ def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, age
         assert record.ended["samples"] == config.steps + 1 or record.ended["outcome"] == "aborted"
     if record.ended["outcome"] == "finished":
         assert set(record.ended["lost_agents"]) <= {victim}
-        assert_inputs_match_reference(config, record, alive=[i for i in range(agents) if i != victim])
+        assert_inputs_match_reference(
+            config, record, alive=[i for i in range(agents) if i != victim]
+        )
     else:       # too few agents or no topology left inside the region: an honest abort
-        assert "fewer than two" in record.ended["reason"] or "no balanced topology" in record.ended["reason"]
+        assert (
+            "fewer than two" in record.ended["reason"]
+            or "no balanced topology" in record.ended["reason"]
+        )
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -365,7 +467,10 @@ def test_a_dead_supervisor_leaves_every_agent_holding_zero(seed):
     timeout = 2.0
     net = network(config, supervisor_timeout=timeout)
     died = []
-    record = net.run(seeded(seed), faults=[(1.0, lambda n: (n.crash(SUPERVISOR, lambda m: 0), died.append(n.now)))])
+    record = net.run(
+        seeded(seed),
+        faults=[(1.0, lambda n: (n.crash(SUPERVISOR, lambda m: 0), died.append(n.now)))],
+    )
     assert record.ended is None
     for host in net.hosts:
         for machine in host.agents:

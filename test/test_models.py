@@ -21,19 +21,26 @@ from conftest import CONFIG_DIR
 REGION = dict(hmax=0.5, lambda_min=0.5, lambda_max=4.0)
 
 
-@pytest.mark.parametrize("dimensions,states,inputs", [(1, 1, 1), (2, 2, 1), (3, 2, 1), (2, 3, 1), (1, 2, 2), (3, 4, 2)])
+@pytest.mark.parametrize(
+    "dimensions,states,inputs", [(1, 1, 1), (2, 2, 1), (3, 2, 1), (2, 3, 1), (1, 2, 2), (3, 4, 2)]
+)
 def test_state_layout_round_trip_and_joint_state_convention(dimensions, states, inputs):
     layout = StateLayout(dimensions, states, inputs)
     rng = np.random.default_rng(states)
     state, held = rng.normal(size=(dimensions, states)), rng.normal(size=(dimensions, inputs))
     msg = protocol.state_message(2, 5, state, held, layout)
     # JointState: each of position, velocity, effort is empty or as long as name
-    assert all(len(array) in (0, len(msg.name)) for array in (msg.position, msg.velocity, msg.effort))
+    assert all(
+        len(array) in (0, len(msg.name)) for array in (msg.position, msg.velocity, msg.effort)
+    )
     assert len(set(msg.name)) == len(msg.name)
     index, stamp_ns, values = protocol.decode_state(msg, 3, layout)
     assert (index, stamp_ns) == (2, 5) and values == state.ravel().tolist()
     if layout.per_axis:  # one joint per axis, the held input as effort
-        assert list(msg.name) == ["x", "y", "z"][:dimensions] and list(msg.effort) == held[:, 0].tolist()
+        assert (
+            list(msg.name) == ["x", "y", "z"][:dimensions]
+            and list(msg.effort) == held[:, 0].tolist()
+        )
         assert list(msg.position) == state[:, 0].tolist()
 
 
@@ -49,28 +56,55 @@ def test_state_layout_refuses_a_state_of_another_model():
 
 
 def certified_config(model, **extra):
-    """A config of ``model`` with K and T from the synthesis (an independent computation)."""
-    a, b = model_matrices(model, time_constant=extra.get("time_constant", 0.5), a=extra.get("A"), b=extra.get("B"))
+    """Make a config of ``model`` with K and T from the synthesis (an independent computation)."""
+    a, b = model_matrices(
+        model, time_constant=extra.get("time_constant", 0.5), a=extra.get("A"), b=extra.get("B")
+    )
     if model == "custom":
         extra = dict(extra, A=np.ravel(a).tolist(), B=np.ravel(b).tolist())
-    result = synthesize(from_mapping(dict(agents=2, dimensions=1, switch_every=1, steps=1, seed=0, **REGION)).region, a, b)
+    result = synthesize(
+        from_mapping(
+            dict(agents=2, dimensions=1, switch_every=1, steps=1, seed=0, **REGION)
+        ).region,
+        a,
+        b,
+    )
     assert result.verification.certified
-    return dict(model=model, gain=result.gain.ravel().tolist(), transform=result.transform.ravel().tolist(), **extra)
+    return dict(
+        model=model,
+        gain=result.gain.ravel().tolist(),
+        transform=result.transform.ravel().tolist(),
+        **extra
+    )
 
 
-@pytest.mark.parametrize("model", [
-    dict(model="single_integrator", gain=[0.9], transform=[1.0]),   # |1 - 0.9 h lambda| <= 0.8 on the region
-    ("damped_double_integrator", {}),
-    ("vehicle", dict(time_constant=0.3)),
-    ("custom", dict(A=[[0.0, 1.0], [0.0, 0.0]], B=[[1.0, 0.0], [0.0, 1.0]])),   # two inputs per axis
-])
+@pytest.mark.parametrize(
+    "model",
+    [
+        dict(
+            model="single_integrator", gain=[0.9], transform=[1.0]
+        ),  # |1 - 0.9 h lambda| <= 0.8 on the region
+        ("damped_double_integrator", {}),
+        ("vehicle", dict(time_constant=0.3)),
+        (
+            "custom",
+            dict(A=[[0.0, 1.0], [0.0, 0.0]], B=[[1.0, 0.0], [0.0, 1.0]]),
+        ),  # two inputs per axis
+    ],
+)
 def test_nodes_run_other_models_exactly_as_the_simulator(model):
     model = model if isinstance(model, dict) else certified_config(model[0], **model[1])
-    config = from_mapping(dict(agents=5, dimensions=2, switch_every=4, steps=60, seed=13, **REGION, **model))
+    config = from_mapping(
+        dict(agents=5, dimensions=2, switch_every=4, steps=60, seed=13, **REGION, **model)
+    )
     supervisor = run_in_process(config, timeout=60)
-    assert supervisor.report["outcome"] == "finished" and supervisor.report["dropped_messages"] == {}
+    assert (
+        supervisor.report["outcome"] == "finished" and supervisor.report["dropped_messages"] == {}
+    )
     a, b = config.system()
-    gain, transform = np.array(config.gain).reshape(b.shape[1], -1), np.array(config.transform).reshape(a.shape)
+    gain, transform = np.array(config.gain).reshape(b.shape[1], -1), np.array(
+        config.transform
+    ).reshape(a.shape)
     expected = simulate_linear(config, a, b, gain, transform, save_trajectories=True)
     got = supervisor.trajectories()
     np.testing.assert_allclose(got["state"], expected.state, rtol=1e-9, atol=1e-12)
@@ -85,14 +119,26 @@ def cli(*args, timeout=180):
 
 def test_vehicle_team_in_processes_is_recorded_and_reproduced_from_its_bag(tmp_path):
     config_file = CONFIG_DIR / "vehicle.yaml"
-    out = cli("run", config_file, "--steps", 80, "--agents-per-process", 2, "--record", tmp_path / "bag",
-              "--out", tmp_path / "run")
+    out = cli(
+        "run",
+        config_file,
+        "--steps",
+        80,
+        "--agents-per-process",
+        2,
+        "--record",
+        tmp_path / "bag",
+        "--out",
+        tmp_path / "run",
+    )
     assert out.returncode == 0, out.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["outcome"] == "finished" and summary["lyapunov_decreased_every_sample"] is True
     config = load_config(config_file, steps=80)
     a, b = config.system()
-    expected = simulate_linear(config, a, b, np.array(summary["K"]), np.array(summary["T"]), save_trajectories=True)
+    expected = simulate_linear(
+        config, a, b, np.array(summary["K"]), np.array(summary["T"]), save_trajectories=True
+    )
     data = np.load(tmp_path / "run" / "trajectories.npz")
     assert data["state"].shape == (1, 81, 6, 2, 3)
     np.testing.assert_allclose(data["state"], expected.state, rtol=1e-9, atol=1e-12)
@@ -106,11 +152,18 @@ def test_vehicle_team_in_processes_is_recorded_and_reproduced_from_its_bag(tmp_p
 
 def test_nodes_ask_for_k_and_t_of_other_models(tmp_path):
     config = tmp_path / "vehicle.yaml"
-    config.write_text("/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    lambda_min: 0.5\n"
-                      "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: vehicle\n")
+    config.write_text(
+        "/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 0.5\n    "
+        "lambda_min: 0.5\n"
+        "    lambda_max: 4.0\n    switch_every: 5\n    steps: 10\n    seed: 1\n    model: "
+        "vehicle\n"
+    )
     out = cli("run", config, "--out", tmp_path / "out")
     assert out.returncode == 2 and "the nodes need K and T in the config" in out.stderr
-    not_certified = config.read_text() + "    gain: [5.0, 5.0, 5.0]\n    transform: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
+    not_certified = (
+        config.read_text()
+        + "    gain: [5.0, 5.0, 5.0]\n    transform: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
+    )
     config.write_text(not_certified)
     out = cli("run", config, "--out", tmp_path / "out")
     assert out.returncode == 2 and "not certified" in out.stderr
@@ -121,16 +174,36 @@ def test_certify_reads_model_region_k_and_t_from_a_run_config(tmp_path):
     assert ok.returncode == 0, ok.stderr
     config = load_config(CONFIG_DIR / "vehicle.yaml")
     report = json.loads(ok.stdout)
-    assert np.ravel(report["K"]).tolist() == list(config.gain) and np.ravel(report["T"]).tolist() == list(config.transform)
+    assert np.ravel(report["K"]).tolist() == list(config.gain) and np.ravel(
+        report["T"]
+    ).tolist() == list(config.transform)
     assert report["certified"] and report["certified_rate"] > 0
     too_strong = tmp_path / "too_strong.yaml"
-    too_strong.write_text((CONFIG_DIR / "vehicle.yaml").read_text().replace("gain: [0.2", "gain: [5.2"))
+    too_strong.write_text(
+        (CONFIG_DIR / "vehicle.yaml").read_text().replace("gain: [0.2", "gain: [5.2")
+    )
     assert cli("certify", "--config", too_strong).returncode == 1
     mixed = cli("certify", "--config", CONFIG_DIR / "vehicle.yaml", "--hmax", 1)
     assert mixed.returncode == 2 and "--config" in mixed.stderr
-    for args in (("--config", CONFIG_DIR / "vehicle.yaml"),     # the heatmap of any model, from any source
-                 ("--model", "single_integrator", "--gain", 0.9, "--transform", 1, "--hmax", 0.5,
-                  "--lambda-min", 1, "--lambda-max", 4)):
+    for args in (
+        ("--config", CONFIG_DIR / "vehicle.yaml"),  # the heatmap of any model, from any source
+        (
+            "--model",
+            "single_integrator",
+            "--gain",
+            0.9,
+            "--transform",
+            1,
+            "--hmax",
+            0.5,
+            "--lambda-min",
+            1,
+            "--lambda-max",
+            4,
+        ),
+    ):
         plotted = cli("certify", *args, "--plot", tmp_path / "heatmap.png")
-        assert plotted.returncode == 0 and (tmp_path / "heatmap.png").stat().st_size > 0, plotted.stderr
+        assert (
+            plotted.returncode == 0 and (tmp_path / "heatmap.png").stat().st_size > 0
+        ), plotted.stderr
         (tmp_path / "heatmap.png").unlink()

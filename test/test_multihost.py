@@ -1,4 +1,5 @@
-"""Agents on separate network stacks: three network namespaces routed through a fourth.
+"""
+Agents on separate network stacks: three network namespaces routed through a fourth.
 
 Multicast does not pass the router, so discovery works only through ROS_STATIC_PEERS; the
 transport is UDP only, so every message crosses the namespaces' links. Skipped, with the reason,
@@ -33,10 +34,30 @@ def start_hosts(hosts, tmp_path, steps, *extra):
     processes = []
     for index, ((namespace, _), (flag, ids)) in enumerate(zip(hosts, SHARES, strict=True)):
         peers = ";".join(address for j, (_, address) in enumerate(hosts) if j != index)
-        argv = [sys.executable, "-m", "sample_consensus.cli", "run", str(CONFIG_DIR / "example2.yaml"),
-                "--agents", "6", "--steps", str(steps), "--domain-id", domain, "--transport", "udp",
-                "--discovery-range", "SUBNET", "--static-peers", peers, flag, ids,
-                "--out", str(tmp_path / f"host{index}"), *extra]
+        argv = [
+            sys.executable,
+            "-m",
+            "sample_consensus.cli",
+            "run",
+            str(CONFIG_DIR / "example2.yaml"),
+            "--agents",
+            "6",
+            "--steps",
+            str(steps),
+            "--domain-id",
+            domain,
+            "--transport",
+            "udp",
+            "--discovery-range",
+            "SUBNET",
+            "--static-peers",
+            peers,
+            flag,
+            ids,
+            "--out",
+            str(tmp_path / f"host{index}"),
+            *extra,
+        ]
         processes.append(subprocess.Popen(in_namespace(namespace, argv), stdout=subprocess.PIPE,
                                           stderr=subprocess.PIPE, text=True))
     return processes
@@ -44,7 +65,7 @@ def start_hosts(hosts, tmp_path, steps, *extra):
 
 @pytest.fixture(autouse=True)
 def nothing_left_running(tmp_path):
-    """Whatever happens, no process of the test's runs outlives it (a namespace does not stop one)."""
+    """Whatever happens, no process of the test's runs outlives it (a namespace stops none)."""
     yield
     for pid in processes_mentioning(str(tmp_path)):
         os.kill(pid, signal.SIGKILL)
@@ -82,7 +103,7 @@ def test_a_cut_link_is_detected_and_handled_by_the_policy(tmp_path, policy):
             finish(processes, timeout=10)
     summary = json.loads((tmp_path / "host0" / "summary.json").read_text())
     losses = [e for e in summary["events"] if e["event"] == "agent lost"]
-    assert all(e["waited_s"] < 1.0 + 0.5 for e in losses)   # each detected within the agent timeout
+    assert all(e["waited_s"] < 1.0 + 0.5 for e in losses)  # each detected within the agent timeout
     lost = losses[0]  # the cut can fall between agent 4's and agent 5's state of one sample
     if policy == "abort":
         assert results[0][0] == 1 and summary["outcome"] == "aborted"
@@ -90,7 +111,9 @@ def test_a_cut_link_is_detected_and_handled_by_the_policy(tmp_path, policy):
     else:
         assert {i for e in losses for i in e["agents"]} == {4, 5}
         assert results[0][0] == 0 and summary["outcome"] == "finished"
-        assert summary["team"] == [0, 1, 2, 3] and summary["lyapunov_decreased_every_sample"] is True
+        assert (
+            summary["team"] == [0, 1, 2, 3] and summary["lyapunov_decreased_every_sample"] is True
+        )
         d = np.load(tmp_path / "host0" / "trajectories.npz")["disagreement"][0]
         assert d[-1] < 1e-3 * d[lost["sample"]]
     assert results[2][0] == 1  # the cut-off agents heard nothing from the supervisor and gave up

@@ -45,7 +45,9 @@ def test_two_agents_exchange_one_sample():
     h = schedule.h_ns[0] * 1e-9
     for i, j in ((0, 1), (1, 0)):
         u = w * (gain[0] * (p[j, 0] - p[i, 0]) + gain[1] * (v[j, 0] - v[i, 0]))
-        assert supervisor.machine.position[1, i, 0] == pytest.approx(p[i, 0] + h * v[i, 0] + h * h / 2 * u, rel=1e-12)
+        assert supervisor.machine.position[1, i, 0] == pytest.approx(
+            p[i, 0] + h * v[i, 0] + h * h / 2 * u, rel=1e-12
+        )
         assert supervisor.machine.velocity[1, i, 0] == pytest.approx(v[i, 0] + h * u, rel=1e-12)
 
 
@@ -91,8 +93,11 @@ def context():
 
 @pytest.mark.parametrize("seed", range(16))
 def test_agent_result_does_not_depend_on_message_order(context, seed):
-    """Samples, topologies and neighbour states of 4 samples, switching every sample, fed to an
-    agent process's callbacks as ROS messages in a random order that causality allows.
+    """
+    Feed 4 samples, switching every sample, to an agent process's callbacks in any causal order.
+
+    Samples, topologies and neighbour states as ROS messages, in a random order that causality
+    allows.
 
     Each stream keeps its order (one reliable writer: DDS keeps it); across streams any order,
     except that nothing of sample k exists before the agent has published t_{k-1} (the
@@ -106,17 +111,43 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     schedule = draw_schedule(config)
     stamps = [int(s) for s in schedule.stamps_ns]
     layout = StateLayout(1, 2, 1)
-    streams = [[(k, protocol.sample_message(k, stamps[k], min(k, 2))) for k in range(4)],
-               [(k, protocol.topology_message(schedule.weights[schedule.topology_index[k]], stamps[k], k))
-                for k in range(3)]]
-    streams += [[(k, protocol.state_message(j, stamps[k], np.stack([position[k, j], velocity[k, j]], -1),
-                                            np.zeros((1, 1)), layout)) for k in range(4)] for j in range(1, 6)]
+    streams = [
+        [(k, protocol.sample_message(k, stamps[k], min(k, 2))) for k in range(4)],
+        [
+            (
+                k,
+                protocol.topology_message(
+                    schedule.weights[schedule.topology_index[k]], stamps[k], k
+                ),
+            )
+            for k in range(3)
+        ],
+    ]
+    streams += [
+        [
+            (
+                k,
+                protocol.state_message(
+                    j,
+                    stamps[k],
+                    np.stack([position[k, j], velocity[k, j]], -1),
+                    np.zeros((1, 1)),
+                    layout,
+                ),
+            )
+            for k in range(4)
+        ]
+        for j in range(1, 6)
+    ]
 
     host, (agent,) = host_agents([0], context, protocol.experiment_overrides(config))
     published = []
     agent.state_publisher.publish = published.append
-    handlers = {"UInt64MultiArray": host._on_sample, "Image": host._on_topology,
-                "JointState": lambda msg: host._on_state(serialize_message(msg))}  # states are taken raw
+    handlers = {
+        "UInt64MultiArray": host._on_sample,
+        "Image": host._on_topology,
+        "JointState": lambda msg: host._on_state(serialize_message(msg)),
+    }  # states are taken raw
     rng = random.Random(seed)
     try:
         while any(streams):
@@ -124,8 +155,12 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
             stream = rng.choice(ready)
             handlers[type(stream[0][1]).__name__](stream.pop(0)[1])
         assert [protocol.nanoseconds(m.header.stamp) for m in published] == stamps
-        np.testing.assert_allclose([m.position[0] for m in published], position[:, 0, 0], rtol=1e-12)
-        np.testing.assert_allclose([m.velocity[0] for m in published], velocity[:, 0, 0], rtol=1e-12)
+        np.testing.assert_allclose(
+            [m.position[0] for m in published], position[:, 0, 0], rtol=1e-12
+        )
+        np.testing.assert_allclose(
+            [m.velocity[0] for m in published], velocity[:, 0, 0], rtol=1e-12
+        )
         assert agent.dropped == {}
     finally:
         agent.destroy_node()
@@ -139,5 +174,7 @@ def test_paced_mode_waits_h_k_times_the_time_scale():
     supervisor = run_in_process(config, timeout=60, paced=True, time_scale=scale)
     assert supervisor.report["outcome"] == "finished" and supervisor.report["paced"] is True
     expected_wall = scale * float(np.sum(draw_schedule(config).h_ns)) * 1e-9
-    assert supervisor.report["wall_time_s"] >= expected_wall  # a lower bound: pacing never runs early
+    assert (
+        supervisor.report["wall_time_s"] >= expected_wall
+    )  # a lower bound: pacing never runs early
     assert_matches_simulator(supervisor, config)  # and pacing changes nothing in the numbers

@@ -25,8 +25,14 @@ def _reference_run(config, gain, run):
         new = np.empty_like(x)
         for i in range(config.agents):
             for axis in range(config.dimensions):
-                u = sum(w[i, j] * (gain[0] * (x[j, axis, 0] - x[i, axis, 0]) + gain[1] * (x[j, axis, 1] - x[i, axis, 1]))
-                        for j in range(config.agents))
+                u = sum(
+                    w[i, j]
+                    * (
+                        gain[0] * (x[j, axis, 0] - x[i, axis, 0])
+                        + gain[1] * (x[j, axis, 1] - x[i, axis, 1])
+                    )
+                    for j in range(config.agents)
+                )
                 new[i, axis] = (phi @ [x[i, axis, 0], x[i, axis, 1], u])[:2]
         states.append(new)
     return np.stack(states)
@@ -65,10 +71,22 @@ def test_lyapunov_is_the_transformed_norm_of_the_disagreement():
 @settings(max_examples=25, deadline=None)
 @given(st.floats(0.05, 5.0), st.floats(0.1, 10.0), st.floats(1.5, 30.0), st.integers(2, 12),
        st.integers(1, 3), st.integers(1, 5), st.integers(0, 2**31))
-def test_lyapunov_contracts_by_rho_at_every_sample(hmax, lambda_min, ratio, agents, dims, switch_every, seed):
+def test_lyapunov_contracts_by_rho_at_every_sample(
+    hmax, lambda_min, ratio, agents, dims, switch_every, seed
+):
     """Whatever the switching and h_k: V_{k+1} < V_k and V_k <= V_0 * prod rho(h_j)."""
-    config = from_mapping(dict(agents=agents, dimensions=dims, hmax=hmax, lambda_min=lambda_min,
-                               lambda_max=lambda_min * ratio, switch_every=switch_every, steps=60, seed=seed))
+    config = from_mapping(
+        dict(
+            agents=agents,
+            dimensions=dims,
+            hmax=hmax,
+            lambda_min=lambda_min,
+            lambda_max=lambda_min * ratio,
+            switch_every=switch_every,
+            steps=60,
+            seed=seed,
+        )
+    )
     gain, transform = controller(config.region)
     result = simulate(config, gain, transform, runs=4)
     rho = contraction_factor(result.h, config.region, gain, transform)

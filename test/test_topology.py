@@ -7,10 +7,17 @@ from hypothesis import strategies as st
 
 from sample_consensus.design import Region
 from sample_consensus.errors import InputError
-from sample_consensus.topology import load_topology_file, nonzero_spectrum, random_topologies, validate_topology
+from sample_consensus.topology import (
+    load_topology_file,
+    nonzero_spectrum,
+    random_topologies,
+    validate_topology,
+)
 
 REGION = Region(1.0, 0.3, 6.0)
-RING = np.array([[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]], dtype=float)  # lambda = 2, 2, 4
+RING = np.array(
+    [[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]], dtype=float
+)  # lambda = 2, 2, 4
 
 
 def test_valid_ring_returns_its_spectrum():

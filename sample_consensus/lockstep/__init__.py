@@ -1,4 +1,5 @@
-"""The lockstep protocol of the agents and the supervisor, as pure state machines (no ROS).
+"""
+The lockstep protocol of the agents and the supervisor, as pure state machines (no ROS).
 
 A machine takes plain events (a sample, a topology, a state, a status, the time now) and returns
 plain actions (publish this state, hold this input, report this status, re-issue this sample,
@@ -82,7 +83,7 @@ def agent_name(index: int) -> str:
 
 
 def agent_index(name: str, agents: int) -> int | None:
-    """i for 'agent_<i>' with i < agents, else None (the inverse of agent_name)."""
+    """Return i for 'agent_<i>' with i < agents, else None (the inverse of agent_name)."""
     prefix = "agent_"
     digits = name[len(prefix):]
     if name.startswith(prefix) and digits.isdigit() and len(digits) < 10 and int(digits) < agents:
@@ -92,8 +93,11 @@ def agent_index(name: str, agents: int) -> int | None:
 
 @dataclass(frozen=True)
 class RunStatus:
-    """The payload of ``consensus/run_status``: what an agent, a recorder or a foreign tool
-    needs to know of the run (the gain every agent applies, T, the config), as key/value strings.
+    """
+    Hold the payload of ``/consensus/run_status``, as key/value strings.
+
+    What an agent, a recorder or a foreign tool needs to know of the run: the gain every agent
+    applies, T, the config.
     """
 
     phase: Phase
@@ -107,9 +111,14 @@ class RunStatus:
     reason: str = ""
 
     def values(self) -> dict[str, str]:
-        values = {"sample": str(self.sample), "steps": str(self.steps), "gain": json.dumps(self.gain),
-                  "transform": json.dumps(self.transform), "config": json.dumps(self.config),
-                  "version": self.version}
+        values = {
+            "sample": str(self.sample),
+            "steps": str(self.steps),
+            "gain": json.dumps(self.gain),
+            "transform": json.dumps(self.transform),
+            "config": json.dumps(self.config),
+            "version": self.version,
+        }
         if self.topologies is not None:
             values["topologies"] = json.dumps(self.topologies)
         if self.reason:
@@ -118,20 +127,31 @@ class RunStatus:
 
     @classmethod
     def decode(cls, message: str, values: dict[str, str]) -> "RunStatus":
-        """The payload of a received status, or InputError naming what is missing or wrong."""
+        """Decode a received status, or raise InputError naming what is missing or wrong."""
         try:
             phase = Phase(message)
             topologies = values.get("topologies")
-            return cls(phase, int(values["sample"]), int(values["steps"]), json.loads(values["gain"]),
-                       json.loads(values["transform"]), json.loads(values["config"]), values["version"],
-                       None if topologies is None else json.loads(topologies), values.get("reason", ""))
+            return cls(
+                phase,
+                int(values["sample"]),
+                int(values["steps"]),
+                json.loads(values["gain"]),
+                json.loads(values["transform"]),
+                json.loads(values["config"]),
+                values["version"],
+                None if topologies is None else json.loads(topologies),
+                values.get("reason", ""),
+            )
         except (KeyError, ValueError, TypeError) as error:
-            raise InputError(f"run status {message[:40]!r}: not a run status ({type(error).__name__}: "
-                             f"{str(error)[:80]})") from None
+            raise InputError(
+                f"run status {message[:40]!r}: not a run status ({type(error).__name__}: "
+                f"{str(error)[:80]})"
+            ) from None
 
 
 class AwakeClock:
-    """The time a judge was awake to listen, advanced by its own ticks.
+    """
+    The time a judge was awake to listen, advanced by its own ticks.
 
     A gap between two ticks counts at most ``MAX_AWAKE_GAP``: when a process is frozen or starved,
     the messages sent to it meanwhile are still queued, unread, so the gap is its own stall, not
@@ -154,7 +174,7 @@ class AwakeClock:
 
 @dataclass(frozen=True)
 class PublishState:
-    """Agent ``agent_id``'s state at t_k (dimensions, n) and the input held up to it (dimensions, m)."""
+    """Agent ``agent_id``'s state at t_k (dimensions, n), the input held up to it (dims, m)."""
 
     agent_id: int
     stamp_ns: int
@@ -185,8 +205,12 @@ class Report:
 
 @dataclass(frozen=True)
 class Drop:
-    """A message refused and counted under ``cause``; ``report`` says whether the agent should
-    also publish its counts (only while it is in the team)."""
+    """
+    Refuse and count a message under ``cause``.
+
+    ``report`` says whether the agent should also publish its counts (only while it is in the
+    team).
+    """
 
     agent_id: int | None
     cause: str

@@ -1,4 +1,5 @@
-"""One agent of the lockstep, and the process that hosts several (no ROS, no clock).
+"""
+One agent of the lockstep, and the process that hosts several (no ROS, no clock).
 
 At sample k the agent advances its own state from t_{k-1} to t_k under the input it held (the
 core's exact ZOH step), publishes x_i(t_k) stamped t_k, and, once it has the topology the sample
@@ -32,14 +33,23 @@ RECENT_INSTANTS = 4
 
 
 class AgentMachine:
-    """Agent ``agent_id``: its state, its held input and the sampled law; events in, actions out.
+    """
+    Agent ``agent_id``: its state, its held input and the sampled law; events in, actions out.
 
     ``state`` and ``held_input`` are replaced, never changed in place, so the arrays an action
     carries stay what they were when it was made (no copy on the hot path).
     """
 
-    def __init__(self, config, agent_id: int, *, now: float = 0.0, start_timeout: float = AGENT_START_TIMEOUT,
-                 supervisor_timeout: float = SUPERVISOR_TIMEOUT, sample_of: dict[int, int] | None = None):
+    def __init__(
+        self,
+        config,
+        agent_id: int,
+        *,
+        now: float = 0.0,
+        start_timeout: float = AGENT_START_TIMEOUT,
+        supervisor_timeout: float = SUPERVISOR_TIMEOUT,
+        sample_of: dict[int, int] | None = None,
+    ):
         self.config = config
         #: k of each sampling instant t_k (ns), from the schedule of the config's seed
         self.sample_of = schedule_index(config) if sample_of is None else sample_of
@@ -53,8 +63,8 @@ class AgentMachine:
         self.last_stamp_ns: int | None = None
 
         self.pending_samples: deque[tuple[int, int, int]] = deque()
-        self.current: tuple[int, int, int] | None = None     # sample whose input is not computed yet
-        self.taken: tuple[int, int, int] | None = None       # the last sample whose input was computed
+        self.current: tuple[int, int, int] | None = None  # sample whose input is not computed yet
+        self.taken: tuple[int, int, int] | None = None  # the last sample whose input was computed
         self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
         self.neighbour_states: dict[int, dict[int, list]] = {}   # t ns -> agent -> flat state
         self.dropped: dict[str, int] = {}
@@ -90,16 +100,28 @@ class AgentMachine:
     # --- events -----------------------------------------------------------------------------
 
     def on_discovery(self, readers_matched: bool, state_readers: int, host: str) -> list:
-        """Before the start: 'ready' once the process's readers have matched every writer they
-        need, and again whenever the number of readers of this agent's states changes."""
-        if self.started or self.finished or not readers_matched or state_readers == self._reported_readers:
+        """
+        Report 'ready' before the start, once the process's readers have matched every writer.
+
+        And again whenever the number of readers of this agent's states changes.
+        """
+        if (
+            self.started
+            or self.finished
+            or not readers_matched
+            or state_readers == self._reported_readers
+        ):
             return []
         self._reported_readers = state_readers
         return [self.report(READY, host=host, state_readers=state_readers)]
 
     def on_tick(self, now: float) -> list:
-        """No first sample within start_timeout, or a supervisor silent for supervisor_timeout
-        after the start (both on the awake clock): hold zero input and stop."""
+        """
+        Stop on a silent supervisor: hold zero input.
+
+        No first sample within start_timeout, or a supervisor silent for supervisor_timeout after
+        the start (both on the awake clock).
+        """
         awake = self.clock.tick(now)
         if self.finished:
             return []
@@ -108,7 +130,9 @@ class AgentMachine:
                 return self._fail(f"no sample from a supervisor within {self.start_timeout:.0f} s")
             return []
         if awake - self.heard_supervisor > self.supervisor_timeout:
-            return self._fail(f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input")
+            return self._fail(
+                f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input"
+            )
         return []
 
     def on_run_status(self, phase: Phase) -> list:
@@ -131,7 +155,8 @@ class AgentMachine:
         return self._advance()
 
     def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "") -> list:
-        """A validated topology, or (weights None) one refused for leaving the certified region.
+        """
+        Return a validated topology, or (weights None) one refused for leaving the region.
 
         The supervisor publishes only topologies it has validated, so a refused one is foreign:
         it is counted and the agent goes on waiting for the supervisor's topology of that id.
@@ -144,8 +169,11 @@ class AgentMachine:
         if topology_id in self.rows:
             if np.array_equal(self.rows[topology_id][0][0], row):
                 return []
-            return self._drop("conflicting topology", f"a second topology {topology_id}: the first is kept",
-                              level="error")
+            return self._drop(
+                "conflicting topology",
+                f"a second topology {topology_id}: the first is kept",
+                level="error",
+            )
         self.rows[topology_id] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
         return self._advance()
 
@@ -161,40 +189,63 @@ class AgentMachine:
             return self._drop("stamp not a sample", f"{frame} at t={stamp_ns} ns")
         current = -1 if self.last_stamp_ns is None else self.sample_of[self.last_stamp_ns]
         if k < current:   # late: a neighbour of others, our own echo; or a replay
-            return [] if current - k <= RECENT_INSTANTS else self._drop("stale state", f"{frame} at sample {k}")
+            return (
+                []
+                if current - k <= RECENT_INSTANTS
+                else self._drop("stale state", f"{frame} at sample {k}")
+            )
         if index == self.agent_id:
             if stamp_ns != self.last_stamp_ns or values != self.state.ravel().tolist():
                 return self._drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
             return []   # our own sample, echoed back by the shared topic
         if k > current + 1 + (current < 0):
-            return self._drop("state ahead of the lockstep", f"{frame} at sample {k}, this agent at {current}")
+            return self._drop(
+                "state ahead of the lockstep", f"{frame} at sample {k}, this agent at {current}"
+            )
         states = self.neighbour_states.setdefault(stamp_ns, {})
         if index in states:
             same = states[index] == values
-            return self._drop("duplicate state" if same else "conflicting duplicate",
-                              f"{frame} at t={stamp_ns} ns" + ("" if same else ": a second sender claims this agent"))
+            return self._drop(
+                "duplicate state" if same else "conflicting duplicate",
+                f"{frame} at t={stamp_ns} ns"
+                + ("" if same else ": a second sender claims this agent"),
+            )
         states[index] = values
         if self.current is not None and self.current[1] == stamp_ns:
-            return self._advance()   # a state of another instant changes nothing until its sample starts
+            return (
+                self._advance()
+            )  # a state of another instant changes nothing until its sample starts
         return []
 
     # --- the sampled law --------------------------------------------------------------------
 
     def _next_sample(self) -> list:
-        """Start the next queued sample: step to its instant and publish, or recompute a re-issue."""
+        """Start the next queued sample: step to it and publish, or recompute a re-issue."""
         k, stamp_ns, topology_id = self.pending_samples.popleft()
         if self.sample_of.get(stamp_ns) != k:
-            return self._drop("sample off the schedule", f"sample {k} at t={stamp_ns} ns", level="error")
+            return self._drop(
+                "sample off the schedule", f"sample {k} at t={stamp_ns} ns", level="error"
+            )
         if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
-            if self.taken is not None and self.taken[:2] == (k, stamp_ns) and topology_id > self.taken[2]:
-                self.current = (k, stamp_ns, topology_id)   # re-issued with a newer topology: recompute u_k
+            if (
+                self.taken is not None
+                and self.taken[:2] == (k, stamp_ns)
+                and topology_id > self.taken[2]
+            ):
+                self.current = (
+                    k,
+                    stamp_ns,
+                    topology_id,
+                )  # re-issued with a newer topology: recompute u_k
                 return []
             return self._drop("duplicate sample", f"sample {k} at t={stamp_ns} ns")
         if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
             return self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
         actions = []
         if self.last_stamp_ns is not None:
-            self.state = self.law.step(self.state, self.held_input, seconds(stamp_ns - self.last_stamp_ns))
+            self.state = self.law.step(
+                self.state, self.held_input, seconds(stamp_ns - self.last_stamp_ns)
+            )
         self.last_stamp_ns = stamp_ns
         for old in [s for s in self.neighbour_states if s < stamp_ns]:
             del self.neighbour_states[old]
@@ -204,8 +255,11 @@ class AgentMachine:
         return actions
 
     def _route_around(self, missing: list[int]) -> bool:
-        """Blocked on neighbours that a newer topology (a later sample re-issued after a drop) has
-        removed from the team: compute this input with that topology instead. True if so.
+        """
+        Route around neighbours a newer topology has removed from the team; True if so.
+
+        Blocked on neighbours that a later sample, re-issued after a drop, has removed: compute
+        this input with that topology instead.
 
         Only a re-issue (a sample queued again with a newer topology) says that an agent left: a
         scheduled switch at the next sample does not, and the neighbours' states of this instant
@@ -214,7 +268,9 @@ class AgentMachine:
         k, stamp_ns, topology_id = self.current
         first_issue: dict[int, int] = {}
         for later, _, newer in self.pending_samples:
-            reissued = newer > first_issue.setdefault(later, newer)   # a replayed copy is no re-issue
+            reissued = newer > first_issue.setdefault(
+                later, newer
+            )  # a replayed copy is no re-issue
             if reissued and newer > topology_id and newer in self.rows:
                 row = self.rows[newer][0][0]
                 if all(row[j] == 0 for j in missing) and row.any():
@@ -226,12 +282,18 @@ class AgentMachine:
         """Take every step the messages received so far allow."""
         actions = []
         while not self.finished:
-            if self.current is not None and self.pending_samples and self.pending_samples[0][:2] == self.current[:2]:
+            if (
+                self.current is not None
+                and self.pending_samples
+                and self.pending_samples[0][:2] == self.current[:2]
+            ):
                 again = self.pending_samples.popleft()
                 if again[2] > self.current[2]:
                     self.current = again   # re-issued while we wait: its newer topology applies
                 else:
-                    actions += self._drop("duplicate sample", f"sample {again[0]} at t={again[1]} ns")
+                    actions += self._drop(
+                        "duplicate sample", f"sample {again[0]} at t={again[1]} ns"
+                    )
                 continue
             if self.current is None:
                 if not self.pending_samples:
@@ -248,7 +310,9 @@ class AgentMachine:
                 self.neighbour_states.clear()
                 self.pending_samples.clear()
                 return actions + [self.report("dropped from the team", sample=k)]
-            states = self.neighbour_states[stamp_ns]   # our own state is in since the sample started
+            states = self.neighbour_states[
+                stamp_ns
+            ]  # our own state is in since the sample started
             missing = [j for j in neighbours if j not in states]
             if missing:
                 if not self._route_around(missing):
@@ -266,7 +330,8 @@ class AgentMachine:
 
 
 class HostMachine:
-    """The agents of one process: every event goes to each, and the process's heartbeat.
+    """
+    The agents of one process: every event goes to each, and the process's heartbeat.
 
     After the start the process says every HEARTBEAT_PERIOD that its agents are alive: an agent
     blocked on a lost neighbour is then not taken for lost itself (a process dies with all its
@@ -275,8 +340,10 @@ class HostMachine:
 
     def __init__(self, config, ids, *, now: float = 0.0, **agent_options):
         sample_of = schedule_index(config)
-        self.agents = [AgentMachine(config, agent_id, now=now, sample_of=sample_of, **agent_options)
-                       for agent_id in ids]
+        self.agents = [
+            AgentMachine(config, agent_id, now=now, sample_of=sample_of, **agent_options)
+            for agent_id in ids
+        ]
         self.name = f"agent_host_{self.agents[0].agent_id}"
         self._last_heartbeat = now
 
@@ -291,15 +358,21 @@ class HostMachine:
         actions = self.each("on_tick", now)
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD:
             self._last_heartbeat = now
-            alive = [str(agent.agent_id) for agent in self.agents if agent.started and not agent.finished]
+            alive = [
+                str(agent.agent_id)
+                for agent in self.agents
+                if agent.started and not agent.finished
+            ]
             if alive:
                 actions.append(Report(None, ALIVE, Level.OK, (("agents", ",".join(alive)),)))
         return actions
 
     def on_topology(self, topology_id: int, weights: np.ndarray) -> list:
-        """A topology for the team, checked once for all agents against the certified region."""
+        """Check a topology once for all agents against the certified region."""
         try:
-            validate_team_topology(weights, self.agents[0].config.region, f"topology {topology_id}")
+            validate_team_topology(
+                weights, self.agents[0].config.region, f"topology {topology_id}"
+            )
         except InputError as error:
             return self.each("on_topology", topology_id, None, str(error))
         return self.each("on_topology", topology_id, weights)

@@ -1,4 +1,5 @@
-"""The supervisor of the lockstep: schedule, barrier, loss detection, drop policy, report.
+"""
+The supervisor of the lockstep: schedule, barrier, loss detection, drop policy, report.
 
 The schedule comes from the core's ``draw_schedule`` (the simulator's own), and every topology
 is validated against the certified region before it is published. Sample 0 goes out once every
@@ -26,10 +27,30 @@ from ..schedule import draw_schedule
 from ..simulate import SimulationResult, state_disagreement, state_lyapunov
 from ..state_layout import StateLayout
 from ..topology import nonzero_spectrum, random_topologies, validate_topology
-from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, SAMPLE_TOPIC, STATES_TOPIC,
-               SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log, Phase,
-               Progress, PublishRunStatus, PublishSample, PublishTopology, RunStatus, agent_index,
-               agent_name)
+from . import (
+    AGENT_TIMEOUT,
+    ALIVE,
+    LOSS_POLICIES,
+    NOT_READY,
+    READY,
+    SAMPLE_TOPIC,
+    STATES_TOPIC,
+    SUPERVISOR_START_TIMEOUT,
+    TOPOLOGY_TOPIC,
+    AwakeClock,
+    Drop,
+    Ended,
+    Level,
+    Log,
+    Phase,
+    Progress,
+    PublishRunStatus,
+    PublishSample,
+    PublishTopology,
+    RunStatus,
+    agent_index,
+    agent_name,
+)
 
 #: What the ROS graph calls a node whose name discovery has not brought yet.
 UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
@@ -54,11 +75,17 @@ class SupervisorMachine:
                  time_scale: float = 1.0, start_timeout: float = SUPERVISOR_START_TIMEOUT,
                  agent_timeout: float = AGENT_TIMEOUT, on_agent_loss: str = "abort", observers=()):
         if on_agent_loss not in LOSS_POLICIES:
-            raise InputError(f"on_agent_loss: must be one of {', '.join(LOSS_POLICIES)} (got {on_agent_loss!r})")
+            raise InputError(
+                f"on_agent_loss: must be one of {', '.join(LOSS_POLICIES)} (got {on_agent_loss!r})"
+            )
         self.config = config
         self.name = name
         self.paced, self.time_scale = paced, time_scale
-        self.start_timeout, self.agent_timeout, self.on_agent_loss = start_timeout, agent_timeout, on_agent_loss
+        self.start_timeout, self.agent_timeout, self.on_agent_loss = (
+            start_timeout,
+            agent_timeout,
+            on_agent_loss,
+        )
         self.observers = list(observers)
         law, self.transform = agent_law(config)
         self.gain = law.gain[0] if law.double_integrator else law.gain
@@ -85,7 +112,9 @@ class SupervisorMachine:
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
         self.foreign_publishers: set[tuple[str, str]] = set()
-        self._unnamed_checks: dict[str, int] = {}           # topic -> checks in a row with a nameless publisher
+        self._unnamed_checks: dict[str, int] = (
+            {}
+        )  # topic -> checks in a row with a nameless publisher
         self.k = -1                                          # last sample published
         self.topology_id = -1                                # last topology published
         self.in_force: np.ndarray | None = None
@@ -93,7 +122,7 @@ class SupervisorMachine:
         self.report: dict | None = None
 
         self.clock = AwakeClock(now)
-        self.last_heard = np.zeros(n)                        # awake time of each agent's last message
+        self.last_heard = np.zeros(n)  # awake time of each agent's last message
         self._deaf = False                                   # no agent heard for a whole timeout
         self._started_wall: float | None = None
         self._published_wall = now
@@ -106,12 +135,23 @@ class SupervisorMachine:
 
     def status(self, level: Level = Level.OK, reason: str = "") -> PublishRunStatus:
         topologies = None if self.file_topologies is None else self.file_topologies.tolist()
-        return PublishRunStatus(RunStatus(self.phase, self.k, self.config.steps, self.gain.tolist(),
-                                          self.transform.tolist(), self.config.parameters(), __version__,
-                                          topologies, reason), level)
+        return PublishRunStatus(
+            RunStatus(
+                self.phase,
+                self.k,
+                self.config.steps,
+                self.gain.tolist(),
+                self.transform.tolist(),
+                self.config.parameters(),
+                __version__,
+                topologies,
+                reason,
+            ),
+            level,
+        )
 
     def start(self) -> list:
-        """What the supervisor publishes as it comes up."""
+        """Return what the supervisor publishes as it comes up."""
         return [self.status()]
 
     def _drop(self, cause: str, detail: str) -> list:
@@ -122,7 +162,7 @@ class SupervisorMachine:
 
     def on_tick(self, now: float, sample_readers: int = 0, topology_readers: int = 0,
                 state_writers: int = 0) -> list:
-        """The periodic check; while waiting, the match counts of the supervisor's endpoints."""
+        """Run the periodic check; while waiting, with the match counts of our endpoints."""
         self.clock.tick(now)
         if self.phase == Phase.WAITING:
             expected = {agent_name(i) for i in range(self.config.agents)}
@@ -132,26 +172,45 @@ class SupervisorMachine:
                 missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
                 silent = [name for name in missing if name not in self.heard_names]
                 matching = [name for name in missing if name in self.heard_names]
-                return self._abort(now, f"{NOT_READY} within {self.start_timeout:.0f} s; never heard: "
-                                        f"{', '.join(silent[:10]) or 'none'}; heard but not matched with "
-                                        f"every process: {', '.join(matching[:10]) or 'none'}")
+                return self._abort(
+                    now,
+                    f"{NOT_READY} within {self.start_timeout:.0f} s; never heard: "
+                    f"{', '.join(silent[:10]) or 'none'}; heard but not matched with "
+                    f"every process: {', '.join(matching[:10]) or 'none'}",
+                )
             return []
         if self.phase == Phase.RUNNING:
-            return (self._maybe_publish_next(now) if self.paced else []) + self._check_for_lost_agents(now)
+            return (
+                self._maybe_publish_next(now) if self.paced else []
+            ) + self._check_for_lost_agents(now)
         return []
 
     def on_heartbeat(self, publishers: dict[str, list[str]]) -> list:
-        """Every RUN_STATUS_PERIOD: repeat the running status (agents tell a silent supervisor from
-        a slow one by it) and check the graph, ``publishers`` by topic, for foreign writers."""
+        """
+        Repeat the running status and check the graph for foreign writers.
+
+        Every RUN_STATUS_PERIOD: agents tell a silent supervisor from a slow one by the status;
+        ``publishers`` is the graph by topic.
+        """
         if self.phase != Phase.RUNNING:
             return []
         return [self.status()] + self._check_foreign_publishers(publishers)
 
-    def on_agent_status(self, name: str, message: str, level: Level, values: dict[str, str], now: float,
-                        node: str = "") -> list:
-        """A status of ``name`` (agent_3, agent_host_0, an observer), sent by graph node ``node``."""
+    def on_agent_status(
+        self,
+        name: str,
+        message: str,
+        level: Level,
+        values: dict[str, str],
+        now: float,
+        node: str = "",
+    ) -> list:
+        """Take a status of ``name`` (agent_3, agent_host_0, an observer) from node ``node``."""
         self._heard(name)
-        if self.phase == Phase.WAITING and len(self.heard_names) < self.config.agents + len(self.observers) + 64:
+        if (
+            self.phase == Phase.WAITING
+            and len(self.heard_names) < self.config.agents + len(self.observers) + 64
+        ):
             self.heard_names.add(name[:100])
         if message == ALIVE:   # a process's heartbeat, for all its agents
             for agent in filter(None, values.get("agents", "").split(",")[:self.config.agents]):
@@ -183,7 +242,10 @@ class SupervisorMachine:
             return self._drop("state of a dropped agent", f"{frame} at t={stamp_ns} ns")
         if not np.isnan(self.state[k, index, 0, 0]):
             same = self.state[k, index].ravel().tolist() == values
-            return self._drop("duplicate state" if same else "conflicting duplicate", f"{frame} at t={stamp_ns} ns")
+            return self._drop(
+                "duplicate state" if same else "conflicting duplicate",
+                f"{frame} at t={stamp_ns} ns",
+            )
         self.state[k, index] = self.layout.array(values)
         return self._sample_complete(k, now) if self._complete(k) else []
 
@@ -203,8 +265,11 @@ class SupervisorMachine:
             self._heard_agent(index)
 
     def _heard_agent(self, index: int) -> None:
-        """After hearing nobody, the first agent heard ends the supervisor's deafness: the rest of
-        what was sent meanwhile is still queued, so every agent gets a fresh timeout."""
+        """
+        End the supervisor's deafness at the first agent heard after hearing nobody.
+
+        The rest of what was sent meanwhile is still queued, so every agent gets a fresh timeout.
+        """
         if self._deaf:
             self._deaf = False
             self.last_heard[self.active] = self.clock.awake
@@ -212,20 +277,35 @@ class SupervisorMachine:
 
     def _everyone_matched(self, expected: set[str], sample_readers: int, topology_readers: int,
                           state_writers: int) -> bool:
-        """Every agent and observer ready, and every match on both sides: each agent's state
-        writer has matched every host's reader, every observer's and ours; our writers have
-        matched every host and observer."""
+        """
+        Tell whether every agent and observer is ready, and every match exists on both sides.
+
+        Each agent's state writer has matched every host's reader, every observer's and ours; our
+        writers have matched every host and observer.
+        """
         if not expected | set(self.observers) <= set(self.ready_agents):
             return False
-        readers = len({self.ready_agents[name].get("host") for name in expected}) + len(self.observers)
-        return (all(_count(self.ready_agents[name].get("state_readers")) >= readers + 1 for name in expected)
-                and sample_readers >= readers and topology_readers >= readers and state_writers >= len(expected))
+        readers = len({self.ready_agents[name].get("host") for name in expected}) + len(
+            self.observers
+        )
+        return (
+            all(
+                _count(self.ready_agents[name].get("state_readers")) >= readers + 1
+                for name in expected
+            )
+            and sample_readers >= readers
+            and topology_readers >= readers
+            and state_writers >= len(expected)
+        )
 
     def _start(self, now: float) -> list:
         self._started_wall = now
         self.phase = Phase.RUNNING
-        return [Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
-                self.status(), *self._publish_sample(0, now)]
+        return [
+            Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
+            self.status(),
+            *self._publish_sample(0, now),
+        ]
 
     def _publish_topology(self, weights: np.ndarray, stamp_ns: int) -> list:
         self.topology_id += 1
@@ -265,47 +345,73 @@ class SupervisorMachine:
         k = self.k
         if k < 0 or not self._complete(k) or len(self.disagreement) <= k:
             return []
-        if self.paced and now - self._published_wall < float(seconds(self.schedule.h_ns[k])) * self.time_scale:
+        if (
+            self.paced
+            and now - self._published_wall
+            < float(seconds(self.schedule.h_ns[k])) * self.time_scale
+        ):
             return []
         return self._publish_sample(k + 1, now)
 
     # --- losing an agent --------------------------------------------------------------------
 
     def _check_for_lost_agents(self, now: float) -> list:
-        """While sample k waits longer than agent_timeout, an agent of the team that has sent
-        nothing (no state, no heartbeat) for that long is lost, whether its own state of k is in
-        or not: a dying process may leave a neighbour blocked on a state it never delivered to
-        it. One that is still heard is blocked on a lost neighbour; it goes on once the lost
-        one is dropped (the re-issued sample's topology routes around it). While the supervisor
-        hears no agent at all it judges nobody: its reception, not the whole team, has stalled."""
+        """
+        Lose the agents of the team that have been silent for agent_timeout while a sample waits.
+
+        Silent: nothing (no state, no heartbeat) for that long, whether its own state of k is in or
+        not: a dying process may leave a neighbour blocked on a state it never delivered to it. One
+        that is still heard is blocked on a lost neighbour; it goes on once the lost one is dropped
+        (the re-issued sample's topology routes around it). While the supervisor hears no agent at
+        all it judges nobody: its reception, not the whole team, has stalled.
+        """
         k = self.k
         if k < 0 or self._complete(k):
             return []
         awake = self.clock.awake
         waited = awake - self._published_awake
         if awake - self.last_heard[self.active].max() > DEAF_AFTER:
-            self._deaf = True   # hearing nobody is the judge's own deafness, not everyone's silence
+            self._deaf = True  # hearing nobody is the judge's own deafness, not everyone's silence
             if waited > STALL_TIMEOUTS * self.agent_timeout:
                 return self._abort(now, f"sample {k} stalled: no agent heard for {waited:.1f} s")
             return []
         if waited <= self.agent_timeout or self._deaf:
             return []
         missing = self.active & np.isnan(self.state[k, :, 0, 0])
-        lost = [int(i) for i in np.flatnonzero(self.active & (awake - self.last_heard > self.agent_timeout))]
+        lost = [
+            int(i)
+            for i in np.flatnonzero(self.active & (awake - self.last_heard > self.agent_timeout))
+        ]
         if not lost:
             if waited > STALL_TIMEOUTS * self.agent_timeout:
                 blocked = ", ".join(agent_name(i) for i in np.flatnonzero(missing))
-                return self._abort(now, f"sample {k} stalled: {blocked} still heard but sent no state for {waited:.1f} s")
+                return self._abort(
+                    now,
+                    f"sample {k} stalled: {blocked} still heard but sent no state for "
+                    f"{waited:.1f} s",
+                )
             return []
         names = ", ".join(agent_name(i) for i in lost)
-        self.events.append({"sample": k, "event": "agent lost", "agents": lost, "policy": self.on_agent_loss,
-                            "waited_s": round(waited, 3), "at": now})
+        self.events.append(
+            {
+                "sample": k,
+                "event": "agent lost",
+                "agents": lost,
+                "policy": self.on_agent_loss,
+                "waited_s": round(waited, 3),
+                "at": now,
+            }
+        )
         if self.on_agent_loss == "abort":
-            return self._abort(now, f"lost {names} at sample {k}: no state within {self.agent_timeout:.1f} s")
+            return self._abort(
+                now, f"lost {names} at sample {k}: no state within {self.agent_timeout:.1f} s"
+            )
         self.active[lost] = False
         actions = [Log("warning", f"lost {names} at sample {k}; dropping from the team")]
         if self.active.sum() < 2:
-            return actions + self._abort(now, f"lost {names} at sample {k}: fewer than two agents left")
+            return actions + self._abort(
+                now, f"lost {names} at sample {k}: fewer than two agents left"
+            )
         weights, rebuilt = self._team_topology(self.in_force, k, now)
         actions += rebuilt
         if weights is None:
@@ -315,10 +421,15 @@ class SupervisorMachine:
         actions.append(PublishSample(k, int(self.stamps_ns[k]), self.topology_id))
         return actions + (self._sample_complete(k, now) if self._complete(k) else [])
 
-    def _team_topology(self, weights: np.ndarray, k: int, now: float) -> tuple[np.ndarray | None, list]:
-        """``weights`` on the agents still in the team, inside the certified region: the dropped
-        agents' edges removed, then if need be rescaled, then if need be redrawn; None (and the
-        run aborted) if no balanced topology in the region can be built."""
+    def _team_topology(
+        self, weights: np.ndarray, k: int, now: float
+    ) -> tuple[np.ndarray | None, list]:
+        """
+        Rebuild ``weights`` on the agents still in the team, inside the certified region.
+
+        The dropped agents' edges removed, then if need be rescaled, then if need be redrawn; None
+        (and the run aborted) if no balanced topology in the region can be built.
+        """
         region = self.config.region
         team = np.flatnonzero(self.active)
         reduced = np.zeros_like(weights)
@@ -338,16 +449,26 @@ class SupervisorMachine:
             pass
         for how, candidate in candidates:
             try:   # on the whole team: a reduction that isolates an agent is not a topology for it
-                validate_topology(candidate[np.ix_(team, team)], region, f"topology for the remaining {team.size} agents")
+                validate_topology(
+                    candidate[np.ix_(team, team)],
+                    region,
+                    f"topology for the remaining {team.size} agents",
+                )
             except InputError:
                 continue
-            self.events.append({"sample": k, "event": "topology rebuilt", "how": how, "agents": team.tolist()})
+            self.events.append(
+                {"sample": k, "event": "topology rebuilt", "how": how, "agents": team.tolist()}
+            )
             return candidate, []
-        return None, self._abort(now, f"no balanced topology inside the certified region for the remaining "
-                                      f"agents at sample {k}")
+        return None, self._abort(
+            now,
+            f"no balanced topology inside the certified region for the remaining "
+            f"agents at sample {k}",
+        )
 
     def _check_foreign_publishers(self, publishers: dict[str, list[str]]) -> list:
-        """Publishers that are not the team's: an impostor shows as an extra endpoint.
+        """
+        Report publishers that are not the team's: an impostor shows as an extra endpoint.
 
         The graph can know an endpoint before the name of its node (it then says
         _NODE_NAME_UNKNOWN_): such an endpoint counts as foreign only once it has stayed nameless
@@ -364,12 +485,26 @@ class SupervisorMachine:
             if unnamed and self._unnamed_checks[topic] < UNNAMED_CHECKS:
                 del per_node[UNNAMED_NODE]
             for node, count in per_node.items():
-                if (node not in allowed or count > 1) and (topic, node) not in self.foreign_publishers:
+                if (node not in allowed or count > 1) and (
+                    topic,
+                    node,
+                ) not in self.foreign_publishers:
                     self.foreign_publishers.add((topic, node))
-                    what = f"a second publisher in the name of {node}" if node in allowed else f"foreign node {node!r}"
+                    what = (
+                        f"a second publisher in the name of {node}"
+                        if node in allowed
+                        else f"foreign node {node!r}"
+                    )
                     actions.append(Log("error", f"{what} publishes on {topic}"))
-                    self.events.append({"sample": self.k, "event": "foreign publisher", "topic": topic,
-                                        "node": node, "publishers": count})
+                    self.events.append(
+                        {
+                            "sample": self.k,
+                            "event": "foreign publisher",
+                            "topic": topic,
+                            "node": node,
+                            "publishers": count,
+                        }
+                    )
         return actions
 
     # --- the end ----------------------------------------------------------------------------
@@ -379,8 +514,16 @@ class SupervisorMachine:
         if now - self._last_progress < PROGRESS_PERIOD and k != self.config.steps:
             return []
         self._last_progress = now
-        return [Progress({"progress": k, "steps": self.config.steps, "disagreement": self.disagreement[-1],
-                          "lyapunov": self.lyapunov[-1]})]
+        return [
+            Progress(
+                {
+                    "progress": k,
+                    "steps": self.config.steps,
+                    "disagreement": self.disagreement[-1],
+                    "lyapunov": self.lyapunov[-1],
+                }
+            )
+        ]
 
     def _abort(self, now: float, reason: str) -> list:
         return [Log("error", reason)] + self._finish(now, Phase.ABORTED, reason)
@@ -388,24 +531,44 @@ class SupervisorMachine:
     def _finish(self, now: float, phase: Phase, reason: str) -> list:
         self.phase = phase
         self.report = self._build_report(now, reason)
-        return [self.status(Level.OK if phase == Phase.FINISHED else Level.ERROR, reason), Ended(self.report)]
+        return [
+            self.status(Level.OK if phase == Phase.FINISHED else Level.ERROR, reason),
+            Ended(self.report),
+        ]
 
     def _build_report(self, now: float, reason: str) -> dict:
         wall = now - self._started_wall if self._started_wall is not None else 0.0
         v = np.array(self.lyapunov)
-        lost = [i for event in self.events if event["event"] == "agent lost" for i in event["agents"]]
+        lost = [
+            i for event in self.events if event["event"] == "agent lost" for i in event["agents"]
+        ]
         # V is over the team: compare only samples after the team last changed
-        after_last_change = v[max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0]):]
+        last_change = max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0])
+        after_last_change = v[last_change:]
         return {
-            "outcome": self.phase.value, "reason": reason, "samples": self.completed, "steps": self.config.steps,
+            "outcome": self.phase.value,
+            "reason": reason,
+            "samples": self.completed,
+            "steps": self.config.steps,
             "final_disagreement": self.disagreement[-1] if self.disagreement else None,
-            "lyapunov_decreased_every_sample": bool(np.all(np.diff(after_last_change) < 0)) if v.size > 1 else None,
-            "wall_time_s": wall, "samples_per_second": self.completed / wall if wall > 0 else None,
-            "K": self.gain.tolist(), "T": self.transform.tolist(), "seed": self.config.seed,
-            "certified_rate": self.certificate.certified_rate, "config": self.config.parameters(),
-            "on_agent_loss": self.on_agent_loss, "lost_agents": lost, "team": np.flatnonzero(self.active).tolist(),
-            "events": self.events, "dropped_messages": dict(self.dropped), "agent_drops": dict(self.agent_reports),
-            "paced": self.paced, "version": __version__,
+            "lyapunov_decreased_every_sample": (
+                bool(np.all(np.diff(after_last_change) < 0)) if v.size > 1 else None
+            ),
+            "wall_time_s": wall,
+            "samples_per_second": self.completed / wall if wall > 0 else None,
+            "K": self.gain.tolist(),
+            "T": self.transform.tolist(),
+            "seed": self.config.seed,
+            "certified_rate": self.certificate.certified_rate,
+            "config": self.config.parameters(),
+            "on_agent_loss": self.on_agent_loss,
+            "lost_agents": lost,
+            "team": np.flatnonzero(self.active).tolist(),
+            "events": self.events,
+            "dropped_messages": dict(self.dropped),
+            "agent_drops": dict(self.agent_reports),
+            "paced": self.paced,
+            "version": __version__,
             "agent_nodes": {agent_name(i): node for i, node in sorted(self.agent_nodes.items())},
         }
 
@@ -413,7 +576,7 @@ class SupervisorMachine:
 
     @property
     def position(self) -> np.ndarray:
-        """(steps + 1, agents, dimensions), m; NaN where no state came."""
+        """Return the positions (steps + 1, agents, dimensions), m; NaN where no state came."""
         return self.state[..., 0]
 
     @property
@@ -421,8 +584,11 @@ class SupervisorMachine:
         return self.state[..., 1] if self.layout.states > 1 else None
 
     def trajectories(self) -> dict[str, np.ndarray]:
-        """The simulator's trajectory schema (``simulate``'s for the double integrator,
-        ``simulate_linear``'s with ``state`` for other models), one run, the samples completed.
+        """
+        Return the simulator's trajectory schema for one run, the samples completed.
+
+        ``simulate``'s for the double integrator, ``simulate_linear``'s with ``state`` for other
+        models.
 
         A dropped agent's states after it left are NaN; disagreement and V are over the team.
         """
@@ -430,11 +596,15 @@ class SupervisorMachine:
         intervals = max(completed - 1, 0)
         velocity = self.velocity
         result = SimulationResult(
-            h=seconds(self.schedule.h_ns[:intervals])[None], disagreement=np.array(self.disagreement)[None],
-            lyapunov=np.array(self.lyapunov)[None], topology_index=self.schedule.topology_index[None, :intervals],
-            weights=self.schedule.weights[None], position=self.position[None, :completed],
+            h=seconds(self.schedule.h_ns[:intervals])[None],
+            disagreement=np.array(self.disagreement)[None],
+            lyapunov=np.array(self.lyapunov)[None],
+            topology_index=self.schedule.topology_index[None, :intervals],
+            weights=self.schedule.weights[None],
+            position=self.position[None, :completed],
             velocity=None if velocity is None else velocity[None, :completed],
-            state=None if self.config.double_integrator else self.state[None, :completed])
+            state=None if self.config.double_integrator else self.state[None, :completed],
+        )
         return result.trajectories()
 
 
@@ -442,15 +612,24 @@ _CERTIFICATES: dict[bytes, object] = {}
 
 
 def _certificate(law, transform, region):
-    """Theorem 2's check of the law's gain (a pure function of its arguments, kept per process:
-    a process that runs many supervisors, the tests' harness, computes it once)."""
-    key = b"".join(np.ascontiguousarray(m, dtype=float).tobytes() for m in (law.a, law.b, law.gain, transform)) \
+    """
+    Check the law's gain by Theorem 2, once per process for the same arguments.
+
+    A pure function of its arguments, kept: a process that runs many supervisors (the tests'
+    harness) computes it once.
+    """
+    key = (
+        b"".join(
+            np.ascontiguousarray(m, dtype=float).tobytes()
+            for m in (law.a, law.b, law.gain, transform)
+        )
         + repr(region).encode()
+    )
     if key not in _CERTIFICATES:
         _CERTIFICATES[key] = certify(law.gain, transform, region, law.a, law.b)
     return _CERTIFICATES[key]
 
 
 def _count(text) -> int:
-    """A count reported by an agent, 0 if it is not one."""
+    """Return a count reported by an agent, 0 if it is not one."""
     return int(text) if isinstance(text, str) and text.isdigit() and len(text) < 10 else 0
