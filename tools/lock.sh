@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Resolve requirements/requirements.in into requirements/py<version>.txt for each CPython given
-# (default: every 3.10 to 3.13 found), each in a new throw-away virtual environment.
+# (default: every one of 3.10 to 3.13 found): pip's own resolution report, in a throw-away venv
+# (not `pip freeze`, which also lists the message packages the ROS wheels embed, under names
+# no index serves).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$repo/tools/pythons.sh"
@@ -9,13 +11,19 @@ versions=("$@")
 for version in "${versions[@]}"; do
   python="$(python_for "$version")" || { echo "lock: no CPython $version here; skipped" >&2; continue; }
   scratch="$(mktemp -d)"
-  trap 'rm -rf "$scratch"' EXIT
   "$python" -m venv "$scratch/venv"
-  "$scratch/venv/bin/python" -m pip --disable-pip-version-check install --quiet \
-    -r "$repo/requirements/requirements.in"
-  { echo "# CPython $version on x86_64, resolved from requirements.in by tools/lock.sh"
-    "$scratch/venv/bin/python" -m pip --disable-pip-version-check freeze --all |
-      grep -v -E '^(pip|wheel)=='; } > "$repo/requirements/py$version.txt"
-  rm -rf "$scratch"; trap - EXIT
+  "$scratch/venv/bin/python" -m pip --disable-pip-version-check install --quiet --dry-run \
+    --ignore-installed --report "$scratch/report.json" -r "$repo/requirements/requirements.in"
+  "$scratch/venv/bin/python" - "$scratch/report.json" "$version" > "$repo/requirements/py$version.txt" <<'PY'
+import json
+import sys
+
+report = json.load(open(sys.argv[1]))
+pins = sorted((item["metadata"]["name"], item["metadata"]["version"]) for item in report["install"])
+print(f"# CPython {sys.argv[2]} on x86_64, resolved from requirements.in by tools/lock.sh")
+for name, version in sorted(pins, key=lambda pin: pin[0].lower()):
+    print(f"{name}=={version}")
+PY
+  rm -rf "$scratch"
   echo "lock: requirements/py$version.txt"
 done
