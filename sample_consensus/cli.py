@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +31,33 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise InputError(message)
+
+
+def _finite(text: str) -> float:
+    """Parse a number flag: nan and inf are refused here, before anything starts."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number (got {text[:40]!r})")
+    return value
+
+
+#: Most processes `run` starts on one host (about 70 MB each): more agents go several per process.
+MAX_PROCESSES = 100
+
+
+def _output_folder(path: Path, flag: str) -> Path:
+    """Check that ``path`` can be the output folder, before anything is computed or started."""
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{flag}: {path} exists and is not a folder")
+    existing = next(parent for parent in [path, *path.parents] if parent.exists())
+    try:  # a real write: permissions alone do not tell (root, read-only mounts, /proc)
+        os.rmdir(tempfile.mkdtemp(dir=existing, prefix=".write-check-"))
+    except OSError as error:
+        raise InputError(f"{flag}: cannot write into {existing}: {error.strerror}") from None
+    return path
 
 
 def _region(args):
@@ -316,7 +346,16 @@ def cmd_simulate(args) -> int:
         raise InputError(f"--runs: must be >= 1 (got {args.runs})")
     a, b, gain, transform = resolve_controller(config)
     certificate = certify(gain, transform, config.region, a, b)
-    out = Path(args.out)
+    out = _output_folder(Path(args.out), "--out")
+    if args.save_trajectories:
+        from .config import MAX_TRAJECTORY_VALUES
+
+        values = args.runs * (config.steps + 1) * config.agents * config.dimensions
+        if values > MAX_TRAJECTORY_VALUES:
+            raise InputError(
+                f"--save-trajectories: {args.runs} runs would hold {values:.3g} positions, more "
+                f"than {MAX_TRAJECTORY_VALUES:.0e}; fewer runs, or no saved trajectories"
+            )
     out.mkdir(parents=True, exist_ok=True)
     if config.double_integrator:
         with tqdm(
@@ -410,7 +449,17 @@ def cmd_run(args) -> int:
     agent_ids, supervisor_here = _agents_here(args, config)
     if (args.only_agents or args.skip_agents) and args.domain_id is None:
         raise InputError("--domain-id: every host of a run must use the same one; give it")
-    out = Path(args.out or Path("runs") / Path(args.config).stem)
+    per_process = max(1, args.agents_per_process)
+    processes = -(-len(agent_ids) // per_process) + supervisor_here + bool(args.record)
+    if processes > MAX_PROCESSES:
+        raise InputError(
+            f"--agents-per-process: {len(agent_ids)} agents, {per_process} per process, make "
+            f"{processes} processes (about {processes * 70 / 1024:.1f} GiB); at most "
+            f"{MAX_PROCESSES}: host more agents per process"
+        )
+    out = _output_folder(Path(args.out or Path("runs") / Path(args.config).stem), "--out")
+    if args.record:
+        _output_folder(Path(args.record), "--record")
     options = RunOptions(
         out=out,
         agents_per_process=args.agents_per_process,
@@ -531,16 +580,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     def region_flags(p, required=True):
         p.add_argument(
-            "--hmax", type=float, required=required, help="longest sampling interval, s"
+            "--hmax", type=_finite, required=required, help="longest sampling interval, s"
         )
         p.add_argument(
             "--lambda-min",
-            type=float,
+            type=_finite,
             required=required,
             help="smallest nonzero Laplacian eigenvalue",
         )
         p.add_argument(
-            "--lambda-max", type=float, required=required, help="largest Laplacian eigenvalue"
+            "--lambda-max", type=_finite, required=required, help="largest Laplacian eigenvalue"
         )
         p.add_argument("--json", action="store_true", help="print JSON")
         p.add_argument(
@@ -557,22 +606,23 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--model", choices=[m for m in MODELS if m != "custom"], default="double_integrator"
         )
-        p.add_argument("--damping", type=float, default=0.5, help="1/s, damped_double_integrator")
-        p.add_argument("--time-constant", type=float, default=0.5, help="s, vehicle actuator lag")
-        p.add_argument("--A", type=float, nargs="+", help="a custom model's A, row by row (n x n)")
-        p.add_argument("--B", type=float, nargs="+", help="a custom model's B, row by row (n x m)")
+        number = dict(type=_finite)
+        p.add_argument("--damping", **number, default=0.5, help="1/s, damped_double_integrator")
+        p.add_argument("--time-constant", **number, default=0.5, help="s, vehicle actuator lag")
+        p.add_argument("--A", **number, nargs="+", help="a custom model's A, row by row (n x n)")
+        p.add_argument("--B", **number, nargs="+", help="a custom model's B, row by row (n x m)")
 
     p = sub.add_parser("certify", help="check a gain over a region (exit 0 certified, 1 not)")
     p.add_argument(
         "--gain",
-        type=float,
+        type=_finite,
         nargs="+",
         metavar="K",
         help="K row by row (the double integrator: KP KV)",
     )
     p.add_argument(
         "--transform",
-        type=float,
+        type=_finite,
         nargs="+",
         metavar="T",
         help="T row by row (default for the double integrator: Algorithm 1's T for the region)",
@@ -618,7 +668,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--paced", action="store_true", help="wait h_k * time-scale of wall time between samples"
     )
-    p.add_argument("--time-scale", type=float, default=1.0)
+    p.add_argument("--time-scale", type=_finite, default=1.0)
     p.add_argument(
         "--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one of the run's own)"
     )
@@ -637,7 +687,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=LOSS_POLICIES[0],
         help="a lost agent aborts the run (default), or leaves the team and the rest go on",
     )
-    p.add_argument("--agent-timeout", type=float, default=AGENT_TIMEOUT,
+    p.add_argument("--agent-timeout", type=_finite, default=AGENT_TIMEOUT,
                    help=f"s without an agent's state before it is lost (default {AGENT_TIMEOUT})")
     p.add_argument(
         "--only-agents",
@@ -677,14 +727,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("topics", help="list topics with types and publisher and subscriber counts")
-    p.add_argument("--wait", type=float, default=3.0, help="longest time given to discovery, s")
+    p.add_argument("--wait", type=_finite, default=3.0, help="longest time given to discovery, s")
     p.set_defaults(func=cmd_topics)
 
     p = sub.add_parser("echo", help="print a topic's messages as YAML")
     p.add_argument("topic")
     p.add_argument("--count", type=int, help="stop after this many messages")
     p.add_argument(
-        "--wait", type=float, default=5.0, help="longest time to wait for a publisher, s"
+        "--wait", type=_finite, default=5.0, help="longest time to wait for a publisher, s"
     )
     p.add_argument(
         "--full", action="store_true", help="print long arrays whole (default: first 32 items)"
@@ -694,10 +744,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("watch", help="live view of a running system")
     p.add_argument(
         "--duration",
-        type=float,
+        type=_finite,
         help="stop after this many seconds (default: at the end of the run)",
     )
-    p.add_argument("--interval", type=float, default=0.5, help="seconds between frames")
+    p.add_argument("--interval", type=_finite, default=0.5, help="seconds between frames")
     p.add_argument(
         "--plain", action="store_true", help="append frames instead of redrawing the screen"
     )

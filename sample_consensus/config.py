@@ -22,7 +22,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .design import Region
-from .errors import InputError
+from .errors import InputError, brief
 from .models import MODELS, model_matrices
 from .topology import load_topology_file
 from .yamlfile import read_yaml
@@ -122,12 +122,17 @@ OPTIONAL = (
     "transform",
 )
 MATRICES = ("gain", "A", "B", "transform")
+#: Largest team: a topology is an N x N matrix whose spectrum is checked at every switch.
+MAX_AGENTS = 2000
+#: Largest trajectory, (steps + 1) x agents x dimensions positions (400 MB as float64), so that
+#: a run's or a simulation's arrays fit in memory.
+MAX_TRAJECTORY_VALUES = 50_000_000
 KEYS = REQUIRED + OPTIONAL
 
 
 def _integer(key: str, value: Any, low: int, high: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{key}: must be an integer (got {value!r})")
+        raise InputError(f"{key}: must be an integer (got {brief(value)})")
     if value < low or (high is not None and value > high):
         rule = f">= {low}" if high is None else f"in {low}..{high}"
         raise InputError(f"{key}: must be {rule} (got {value})")
@@ -136,7 +141,7 @@ def _integer(key: str, value: Any, low: int, high: int | None = None) -> int:
 
 def _real(key: str, value: Any, low: float | None = None, strict: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"{key}: must be a number (got {value!r})")
+        raise InputError(f"{key}: must be a number (got {brief(value)})")
     value = float(value)
     if not math.isfinite(value):
         raise InputError(f"{key}: must be finite (got {value})")
@@ -159,14 +164,15 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
     for key in MATRICES:
         value = values.get(key, ())
         if not isinstance(value, (list, tuple, np.ndarray)):
-            raise InputError(f"{key}: must be a list of numbers, row by row (got {value!r})")
+            raise InputError(f"{key}: must be a list of numbers, row by row (got {brief(value)})")
         matrices[key] = tuple(_real(f"{key}[{i}]", v) for i, v in enumerate(value))
     model = values.get("model", "double_integrator")
     if model not in MODELS:
-        raise InputError(f"model: must be one of {', '.join(MODELS)} (got {model!r})")
+        raise InputError(f"model: must be one of {', '.join(MODELS)} (got {brief(model)})")
     if model == "double_integrator" and len(matrices["gain"]) not in (0, 2):
         raise InputError(
-            f"gain: must be empty or [k_position, k_velocity] (got {list(matrices['gain'])})"
+            "gain: must be empty or [k_position, k_velocity] "
+            f"(got {brief(list(matrices['gain']))})"
         )
     if model == "custom" and not (matrices["A"] and matrices["B"]):
         raise InputError("A, B: the custom model needs both, row by row")
@@ -179,7 +185,7 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         )
     topology_file = values.get("topology_file", "")
     if not isinstance(topology_file, str):
-        raise InputError(f"topology_file: must be a path string (got {topology_file!r})")
+        raise InputError(f"topology_file: must be a path string (got {brief(topology_file)})")
     config = ExperimentConfig(
         agents=_integer("agents", values["agents"], 2),
         dimensions=_integer("dimensions", values["dimensions"], 1, 3),
@@ -209,6 +215,15 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
             "hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got "
             f"{config.hmax})"
         )
+    if config.agents > MAX_AGENTS:
+        raise InputError(f"agents: at most {MAX_AGENTS} (got {config.agents}): each topology is "
+                         "an N x N matrix whose spectrum is checked")
+    values = (config.steps + 1) * config.agents * config.dimensions
+    if values > MAX_TRAJECTORY_VALUES:
+        raise InputError(
+            f"steps: (steps + 1) x agents x dimensions = {values:.3g} positions, more than the "
+            f"{MAX_TRAJECTORY_VALUES:.0e} a trajectory may hold; fewer steps or agents"
+        )
     return config
 
 
@@ -224,11 +239,11 @@ def parse_agent_ids(text: str, flag: str, agents: int | None = None) -> list[int
     try:
         ids = [int(v) for v in text.split(",")]
     except ValueError:
-        raise InputError(f"{flag}: must be comma-separated integers (got {text!r})") from None
+        raise InputError(f"{flag}: must be comma-separated integers (got {brief(text)})") from None
     if len(set(ids)) != len(ids):
-        raise InputError(f"{flag}: each agent once (got {text!r})")
+        raise InputError(f"{flag}: each agent once (got {brief(text)})")
     if agents is not None and (min(ids) < 0 or max(ids) >= agents):
-        raise InputError(f"{flag}: ids must be in 0..{agents - 1} (got {text!r})")
+        raise InputError(f"{flag}: ids must be in 0..{agents - 1} (got {brief(text)})")
     return ids
 
 

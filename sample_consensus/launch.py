@@ -13,6 +13,7 @@ import json
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -157,12 +158,36 @@ def agent_groups(ids: list[int], per_process: int) -> list[list[int]]:
     return [ids[i:i + per_process] for i in range(0, len(ids), per_process)]
 
 
-def _start(name: str, argv: list[str], env: dict, logs: Path, stdout=None, agent_ids=()) -> Child:
-    log = logs / f"{name}.log"
-    with open(log, "wb") as stream:
-        process = subprocess.Popen(argv, env=env, stdout=stdout or stream, stderr=stream,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
-    return Child(name, process, log, tuple(agent_ids))
+def _parameters(**values) -> list[str]:
+    """Return ``-p name:=value`` for each of ``values``."""
+    return [arg for name, value in values.items() for arg in ("-p", f"{name}:={value}")]
+
+
+def _start(children: list[Child], name: str, argv: list[str], env: dict, logs: Path,
+           stdout=None, agent_ids=()) -> Child:
+    """
+    Start a child and record it in ``children``, a Ctrl-C or SIGTERM held back meanwhile.
+
+    A signal between the start and the record would end the launcher with a child it does not
+    know of, left running; held, it is raised once the child is recorded (and ended with all).
+    """
+    held = []
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {signum: signal.signal(signum, lambda number, frame: held.append(number))
+                for signum in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
+    try:
+        log = logs / f"{name}.log"
+        with open(log, "wb") as stream:
+            process = subprocess.Popen(argv, env=env, stdout=stdout or stream, stderr=stream,
+                                       stdin=subprocess.DEVNULL, start_new_session=True)
+        child = Child(name, process, log, tuple(agent_ids))
+        children.append(child)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if held:
+        signal.raise_signal(held[0])
+    return child
 
 
 def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
@@ -290,10 +315,12 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     Run the distributed experiment; returns the summary. Raises RuntimeError on failure.
 
     A start that fails because discovery did not complete is retried (START_ATTEMPTS in all),
-    with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons.
+    with every process new; ``summary["launcher"]["failed_starts"]`` has the reasons. A run that
+    fails before its first sample removes the output and bag folders it created.
     """
     if options.namespace:
         agent_namespace(options.namespace, 0)   # refused before any process starts
+    created = [path for path in (options.out, options.record) if path and not Path(path).exists()]
     failed_starts = []
     domain_id, lock = (
         (options.domain_id, None) if options.domain_id is not None else reserve_domain_id()
@@ -320,6 +347,11 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     summary["launcher"]["start_attempts"] = attempt
     summary["launcher"]["failed_starts"] = failed_starts
     (options.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if failure is not None and options.supervisor and summary.get("samples", 0) == 0:
+        for path in created:
+            shutil.rmtree(path, ignore_errors=True)
+        reason = summary.get("reason") or "no sample was completed"
+        raise RuntimeError(f"{failure} ({reason}); nothing kept: it failed before sample 0")
     if failure is not None:
         raise RuntimeError(failure)
     return summary
@@ -350,80 +382,31 @@ def _run_once(
     try:
         observers = []
         if options.record is not None:
-            children.append(
-                _start(
-                    "recorder",
-                    [
-                        *python,
-                        "sample_consensus.recorder",
-                        "--ros-args",
-                        "-p",
-                        f"bag:={Path(options.record).resolve()}",
-                    ],
-                    env,
-                    logs,
-                )
-            )
-            observers = ["-p", "observers:=[recorder]"]
+            bag = Path(options.record).resolve()
+            _start(children, "recorder", [*python, "sample_consensus.recorder", "--ros-args",
+                                          *_parameters(bag=bag)], env, logs)
+            observers = _parameters(observers="[recorder]")
         supervisor = None
         if options.supervisor:
-            supervisor = _start(
-                "supervisor",
-                [
-                    *python,
-                    "sample_consensus.supervisor",
-                    *ros_args,
-                    "-p",
-                    f"out_dir:={out.resolve()}",
-                    "-p",
-                    f"paced:={str(options.paced).lower()}",
-                    "-p",
-                    f"time_scale:={float(options.time_scale)}",
-                    "-p",
-                    f"start_timeout:={float(options.start_timeout)}",
-                    "-p",
-                    f"on_agent_loss:={options.on_agent_loss}",
-                    "-p",
-                    f"agent_timeout:={float(options.agent_timeout)}",
-                    *observers,
-                ],
-                env,
-                logs,
-                stdout=subprocess.PIPE,
-            )
-            children.append(supervisor)
-            reader = threading.Thread(
-                target=_read_progress,
-                args=(supervisor.process.stdout, options.progress),
-                daemon=True,
-            )
+            settings = _parameters(
+                out_dir=out.resolve(), paced=str(options.paced).lower(),
+                time_scale=float(options.time_scale), start_timeout=float(options.start_timeout),
+                on_agent_loss=options.on_agent_loss, agent_timeout=float(options.agent_timeout))
+            supervisor = _start(children, "supervisor",
+                                [*python, "sample_consensus.supervisor", *ros_args, *settings,
+                                 *observers], env, logs, stdout=subprocess.PIPE)
+            reader = threading.Thread(target=_read_progress,
+                                      args=(supervisor.process.stdout, options.progress),
+                                      daemon=True)
             reader.start()
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
-            placed = (
-                ["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"]
-                if options.namespace
-                else []
-            )
-            children.append(
-                _start(
-                    name,
-                    [
-                        *python,
-                        "sample_consensus.agent",
-                        "--ids",
-                        ",".join(map(str, ids)),
-                        *ros_args,
-                        "-p",
-                        f"supervisor_timeout:={float(options.supervisor_timeout)}",
-                        *placed,
-                        *options.agent_ros_args,
-                    ],
-                    env,
-                    logs,
-                    agent_ids=ids,
-                )
-            )
+            placed = (["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"]
+                      if options.namespace else [])
+            _start(children, name,
+                   [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
+                    *_parameters(supervisor_timeout=float(options.supervisor_timeout)), *placed,
+                    *options.agent_ros_args], env, logs, agent_ids=ids)
         failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:
         killed = stop_children(children)

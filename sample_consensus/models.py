@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
-from .errors import InputError
+from .errors import InputError, brief
 
 MODELS = (
     "double_integrator",
@@ -42,7 +42,7 @@ def model_matrices(name: str, damping: float = 0.5, time_constant: float = 0.5, 
                 np.array([[0.0], [0.0], [1.0 / time_constant]]))
     if name == "custom":
         return check_system(a, b)
-    raise InputError(f"model: must be one of {', '.join(MODELS)} (got {name!r})")
+    raise InputError(f"model: must be one of {', '.join(MODELS)} (got {brief(name)})")
 
 
 def check_system(a, b):

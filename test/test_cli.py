@@ -46,7 +46,8 @@ def test_certify_exit_codes(tmp_path):
             ("design", "--hmax", 1, "--lambda-min", 3, "--lambda-max", 2),
             "lambda_min must be <= lambda_max",
         ),
-        (("design", "--hmax", "x", "--lambda-min", 1, "--lambda-max", 2), "invalid float value"),
+        (("design", "--hmax", "x", "--lambda-min", 1, "--lambda-max", 2),
+         "must be a finite number"),
         (
             (
                 "certify",

@@ -1,0 +1,135 @@
+"""Input a careless user or an attacker gives: one line, exit 2, nothing written, nothing hung."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sample_consensus.config import from_mapping, load_config
+from sample_consensus.errors import InputError
+from sample_consensus.launch import Child, RunOptions, _start, run, stop_children
+
+EXAMPLE = dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+               switch_every=5, steps=20, seed=3)
+
+
+def cli(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "sample_consensus.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def write_config(path: Path, **changes) -> Path:
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {**EXAMPLE, **changes}}}))
+    return path
+
+
+def assert_refused(result, fragment: str):
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], result.stderr[-500:]
+    assert len(result.stderr) < 500
+
+
+@pytest.mark.parametrize("command", ["simulate", "run"])
+def test_a_config_that_is_not_utf8_is_refused_in_one_line(tmp_path, command):
+    config = tmp_path / "bad.yaml"
+    config.write_bytes(b"/**:\n  ros__parameters:\n    agents: 4 \xff\xfe\n")
+    assert_refused(cli(command, config, "--out", tmp_path / "out"), "is not UTF-8 text")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_yaml_alias_bomb_is_refused_at_once_without_printing_it(tmp_path):
+    lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    lines += [f"{chr(98 + i)}: &{chr(98 + i)} [{','.join(['*' + chr(97 + i)] * 9)}]"
+              for i in range(8)]
+    config = tmp_path / "bomb.yaml"
+    config.write_text("\n".join(lines) + "\n/**:\n  ros__parameters:\n    agents: *i\n")
+    started = time.monotonic()
+    assert_refused(cli("simulate", config, "--out", tmp_path / "out"), "aliases are not accepted")
+    assert time.monotonic() - started < 30
+    with pytest.raises(InputError, match="aliases"):
+        load_config(config)
+
+
+def test_a_file_too_large_is_refused_before_it_is_read(tmp_path):
+    topologies = tmp_path / "huge.yaml"
+    with open(topologies, "wb") as stream:
+        stream.truncate(50 * 1024 * 1024)    # sparse: 50 MB that cost nothing
+    config = write_config(tmp_path / "team.yaml", topology_file=str(topologies))
+    assert_refused(cli("simulate", config, "--out", tmp_path / "out"), "more than the 32 MiB")
+
+
+@pytest.mark.parametrize("change, fragment", [
+    ({"agents": 100000}, "agents: at most 2000"),
+    ({"steps": 10**9}, "more than the 5e+07 a trajectory may hold"),
+    ({"gain": list(range(100000))}, "..."),
+])
+def test_sizes_are_bounded_and_messages_never_print_an_unbounded_value(tmp_path, change,
+                                                                       fragment):
+    config = write_config(tmp_path / "team.yaml", **change)
+    for command in ("simulate", "run"):
+        assert_refused(cli(command, config, "--out", tmp_path / "out"), fragment)
+    assert not (tmp_path / "out").exists()
+
+
+def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
+    config = write_config(tmp_path / "team.yaml", agents=1000, steps=10)
+    assert_refused(cli("run", config, "--out", tmp_path / "out"), "make 1001 processes")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("flags, fragment", [
+    (["--time-scale", "nan"], "--time-scale: must be a finite number"),
+    (["--agent-timeout", "inf"], "--agent-timeout: must be a finite number"),
+    (["--time-scale", "-1"], "--time-scale: must be >= 0"),
+])
+def test_every_number_flag_is_checked_at_the_command_line(tmp_path, flags, fragment):
+    config = write_config(tmp_path / "team.yaml")
+    assert_refused(cli("run", config, "--out", tmp_path / "out", *flags), fragment)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "run"])
+def test_an_output_that_is_a_file_or_cannot_be_written_is_refused_first(tmp_path, command):
+    config = write_config(tmp_path / "team.yaml")
+    a_file = tmp_path / "taken"
+    a_file.write_text("mine")
+    assert_refused(cli(command, config, "--out", a_file), "exists and is not a folder")
+    assert a_file.read_text() == "mine"
+    assert_refused(cli(command, config, "--out", "/proc/sample_consensus_out"),
+                   "cannot write into /proc")
+
+
+def test_a_run_that_fails_before_its_first_sample_leaves_nothing(tmp_path):
+    """Agent 3 never comes: both starts fail; the folders the run made are removed."""
+    out, bag = tmp_path / "out", tmp_path / "bag"
+    options = RunOptions(out=out, record=bag, start_timeout=2.0, agent_ids=[0, 1, 2])
+    with pytest.raises(RuntimeError, match="failed before sample 0"):
+        run(from_mapping(EXAMPLE), options)
+    assert not out.exists() and not bag.exists()
+
+
+def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, monkeypatch):
+    """SIGTERM lands just after the child started: it is held until the child is recorded."""
+    real_popen = subprocess.Popen
+
+    def popen_then_signal(*args, **kwargs):
+        process = real_popen(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+        return process
+
+    children: list[Child] = []
+    monkeypatch.setattr(subprocess, "Popen", popen_then_signal)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _start(children, "sleeper", ["sleep", "60"], dict(os.environ), tmp_path)
+            time.sleep(5)     # the held signal is raised before this ends
+        assert len(children) == 1 and children[0].process.poll() is None
+    finally:
+        stop_children(children, grace=2.0)
+    assert children[0].process.poll() is not None
