@@ -21,9 +21,9 @@ from std_msgs.msg import UInt64MultiArray
 from . import protocol
 from .config import parse_agent_ids
 from .errors import InputError
-from .lockstep import (AGENT_START_TIMEOUT, RUNNING, SUPERVISOR_TIMEOUT, Drop, Level, Phase,
-                       PublishState, Report)
-from .lockstep.agent import HostMachine
+from .lockstep import (AGENT_START_TIMEOUT, RUN_STATUS_PERIOD, RUNNING, SUPERVISOR_TIMEOUT, Drop,
+                       Level, Phase, PublishState, Report)
+from .lockstep.agent import SUPERVISOR_TOPICS, HostMachine
 from .spin import node_arguments, node_main
 
 
@@ -150,6 +150,7 @@ class AgentHost(Node):
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
         )
         self._apply([machine.report("waiting for discovery") for machine in self.machine.agents])
+        self._graph_checked = time.monotonic()
         self.watch_timer = self.create_timer(0.02, self._tick)
 
     @property
@@ -158,9 +159,11 @@ class AgentHost(Node):
 
     def _apply(self, actions) -> None:
         for action in actions:
-            if action.agent_id is None:   # the process's own heartbeat
+            if action.agent_id is None:   # the process's own: its heartbeat, an intruder
                 self.status_publisher.publish(protocol.report_message(
                     self.machine.name, action, self.get_fully_qualified_name()))
+                if action.level != Level.OK:
+                    self.get_logger().warning(f"{action.message}: {dict(action.values)}")
             else:
                 self.agents[action.agent_id].apply(action)
 
@@ -175,6 +178,11 @@ class AgentHost(Node):
                 agent.state_publisher.get_subscription_count() for agent in self.agents.values()
             ]
             actions += self.machine.on_discovery(matched, readers)
+        now = time.monotonic()
+        if now - self._graph_checked >= RUN_STATUS_PERIOD:
+            self._graph_checked = now
+            actions += self.machine.on_graph(
+                {topic: protocol.publishers_of(self, topic) for topic in SUPERVISOR_TOPICS})
         self._apply(actions)
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
@@ -185,7 +193,8 @@ class AgentHost(Node):
                 self.machine.each("on_malformed", "malformed run status", repr(msg.message[:40]))
             )
             return
-        self._apply(self.machine.each("on_run_status", phase))
+        run_id = protocol.status_values(msg).get("run_id", "")[:64]
+        self._apply(self.machine.each("on_run_status", phase, run_id))
 
     def _on_sample(self, msg: UInt64MultiArray) -> None:
         try:

@@ -52,6 +52,7 @@ from .lockstep import (
     SAMPLE_TOPIC,
     STATES_TOPIC,  # noqa: F401
     TOPOLOGY_TOPIC,
+    UNNAMED_NODE,
     Level,
     Report,
     RunStatus,
@@ -347,6 +348,17 @@ def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
     analysis directly.
     """
     return RunStatus.decode(msg.message, status_values(msg))
+
+
+def publishers_of(node: Node, topic: str) -> list[str]:
+    """
+    Return the full names (/namespace/name) of the nodes publishing ``topic``.
+
+    A publisher whose name discovery has not brought yet is UNNAMED_NODE.
+    """
+    return [UNNAMED_NODE if info.node_name == UNNAMED_NODE
+            else f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            for info in node.get_publishers_info_by_topic(topic)]
 
 
 # --- parameters -------------------------------------------------------------------------------

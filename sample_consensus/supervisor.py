@@ -9,6 +9,7 @@ the machine with the time, publishes the actions it returns and writes the run's
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -34,15 +35,8 @@ from .lockstep import (
     PublishSample,
     PublishTopology,
 )
-from .lockstep.supervisor import UNNAMED_NODE, WATCHED_TOPICS, SupervisorMachine
+from .lockstep.supervisor import WATCHED_TOPICS, SupervisorMachine
 from .spin import node_arguments, node_main
-
-
-def _full_name(info) -> str:
-    """Return a publisher's node as /namespace/name, or UNNAMED_NODE while it has no name yet."""
-    if info.node_name == UNNAMED_NODE:
-        return UNNAMED_NODE
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 class SupervisorNode(Node):
@@ -67,6 +61,7 @@ class SupervisorNode(Node):
             ),
             on_agent_loss=protocol.declare_checked(self, "on_agent_loss", "abort", str),
             observers=self._observers(),
+            run_id=os.urandom(8).hex(),   # told apart from any other run's latched status
         )
         self.log_limiter = protocol.LogLimiter()
         self.sample_publisher = self.create_publisher(
@@ -162,7 +157,7 @@ class SupervisorNode(Node):
     def _heartbeat(self) -> None:
         publishers = (
             {
-                topic: [_full_name(info) for info in self.get_publishers_info_by_topic(topic)]
+                topic: protocol.publishers_of(self, topic)
                 for topic in WATCHED_TOPICS
             }
             if not self.done

@@ -78,7 +78,8 @@ class Network:
         self.config = config
         self.latency = latency
         self.now = 0.0
-        self.supervisor = SupervisorMachine(config, now=0.0, **(supervisor_options or {}))
+        options = {"run_id": "run-under-test", **(supervisor_options or {})}
+        self.supervisor = SupervisorMachine(config, now=0.0, **options)
         self.hosts = [HostMachine(config, ids, now=0.0, **(agent_options or {})) for ids in groups]
         self.host_of = {agent_id: h for h, ids in enumerate(groups) for agent_id in ids}
         self.channels: dict[tuple, deque] = {}
@@ -126,7 +127,8 @@ class Network:
                     (SUPERVISOR, "topology"), "topology", (action.topology_id, action.weights)
                 )
             elif isinstance(action, PublishRunStatus):
-                self.send((SUPERVISOR, "run_status"), "run_status", (action.status.phase,))
+                status = action.status
+                self.send((SUPERVISOR, "run_status"), "run_status", (status.phase, status.run_id))
             elif isinstance(action, PublishState):
                 self.record.states.append(action)
                 values = action.state.ravel().tolist()
@@ -262,6 +264,11 @@ class Network:
     def inject_topology(self, topology_id: int, weights: np.ndarray) -> None:
         self.hostile_seq += 1
         self.send(("hostile", self.hostile_seq), "topology", (topology_id, weights))
+
+    def inject(self, kind: str, payload: tuple) -> None:
+        """Send a hostile writer's sample or run status (its own writer, in no order)."""
+        self.hostile_seq += 1
+        self.send(("hostile", self.hostile_seq), kind, payload)
 
     # --- a whole run ----------------------------------------------------------------------
 

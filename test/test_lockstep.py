@@ -19,7 +19,7 @@ from sample_consensus.controller import agent_law
 from sample_consensus.topology import laplacian
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
-from sample_consensus.lockstep import HEARTBEAT_PERIOD, RUN_STATUS_PERIOD, Level
+from sample_consensus.lockstep import HEARTBEAT_PERIOD, RUN_STATUS_PERIOD, Level, Phase
 from sample_consensus.simulate import simulate
 
 TIMEOUT = 1.0
@@ -417,6 +417,9 @@ def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(see
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
 
 
+# A hang guard, not a speed target: the 400 crashes take 3 to 4 min alone on 2 cores, and the
+# suite's 300 s guard was reached once on a loaded machine.
+@pytest.mark.timeout(1200)
 @settings(
     max_examples=400,
     deadline=None,
@@ -477,3 +480,64 @@ def test_a_dead_supervisor_leaves_every_agent_holding_zero(seed):
             assert machine.finished and "supervisor silent" in machine.failure
             assert not machine.held_input.any()
     assert net.now - died[0] <= timeout + RUN_STATUS_PERIOD + 0.1   # the last one gave up by then
+
+
+@pytest.mark.parametrize("phase", [Phase.FINISHED, Phase.ABORTED])
+def test_a_final_status_of_another_run_ends_nobody(phase):
+    """Latched before the run (an old supervisor, a forger), then repeated mid-run: ignored."""
+    config = team(4, steps=40)
+    net = network(config)
+    net.inject("run_status", (phase, "another-run"))
+    mid_run = (2.0, lambda n: n.inject("run_status", (phase, "another-run")))
+    record = net.run(seeded(1), faults=[mid_run])
+    assert record.ended["outcome"] == "finished" and record.ended["samples"] == 41
+    assert_inputs_match_reference(config, record)
+    counts = [machine.dropped for host in net.hosts for machine in host.agents]
+    causes = ("status of no run joined", "status of another run")
+    assert all(sum(c.get(cause, 0) for cause in causes) == 2 for c in counts)
+
+
+def test_forged_samples_off_the_schedule_are_refused_and_change_nothing():
+    """2 hmax after an instant, 1 us after it, a sample far ahead: none is an instant drawn."""
+    config = team(4, steps=40)
+    net = network(config)
+    stamps = net.supervisor.stamps_ns
+    forged = [(5, int(stamps[5]) + 2_000_000_000 * 2, 0), (5, int(stamps[5]) + 1_000, 0),
+              (30, int(stamps[5]), 0)]
+    faults = [(1.0 + 0.3 * i, lambda n, sample=sample: n.inject("sample", sample))
+              for i, sample in enumerate(forged)]
+    record = net.run(seeded(2), faults=faults)
+    assert record.ended["outcome"] == "finished" and record.ended["samples"] == 41
+    assert_inputs_match_reference(config, record)
+    for host in net.hosts:
+        for machine in host.agents:
+            assert machine.dropped.get("sample off the schedule") == 3
+
+
+def test_a_re_issue_naming_a_topology_never_published_is_reported_and_ends_the_run():
+    """Every agent waits for topology 9999: each says so, and the supervisor names the forgery."""
+    config = team(4, steps=400)
+    net = network(config)
+
+    def forge(n):
+        k = n.supervisor.k
+        n.inject("sample", (k, int(n.supervisor.stamps_ns[k]), 9999))
+
+    record = net.run(seeded(3), faults=[(1.0, forge)])
+    assert record.ended["outcome"] == "aborted"
+    forged = [e for e in record.ended["events"] if e["event"] == "topology never received"]
+    assert forged and all("never published: a forged sample" in e["detail"] for e in forged)
+
+
+def test_a_second_publisher_of_samples_or_statuses_is_named_once():
+    from sample_consensus.lockstep import RUN_STATUS_TOPIC, SAMPLE_TOPIC
+    from sample_consensus.lockstep.agent import HostMachine
+
+    host = HostMachine(team(4), [0, 1])
+    graph = {SAMPLE_TOPIC: ["/supervisor"], RUN_STATUS_TOPIC: ["/supervisor"]}
+    assert host.on_graph(graph) == []
+    graph[RUN_STATUS_TOPIC] = ["/supervisor", "/forger"]
+    (report,) = host.on_graph(graph)
+    assert report.message == "intruder"
+    assert dict(report.values)["publishers"] == "/forger,/supervisor"
+    assert host.on_graph(graph) == []          # once

@@ -26,6 +26,9 @@ from ..errors import InputError
 AGENT_TIMEOUT = 2.0
 #: s without a message from the supervisor, after the start, before agents hold zero and stop.
 SUPERVISOR_TIMEOUT = 3.0
+#: s an agent waits, on its awake clock, for the topology a sample names before it reports it
+#: (the supervisor publishes every topology before the sample that names it).
+TOPOLOGY_WAIT = 2.0
 #: s an agent waits for its first sample; s the supervisor waits for every agent to be ready.
 AGENT_START_TIMEOUT = 120.0
 SUPERVISOR_START_TIMEOUT = 60.0
@@ -46,6 +49,9 @@ TOPOLOGY_TOPIC = "/consensus/topology"
 STATES_TOPIC = "/consensus/states"
 AGENT_STATUS_TOPIC = "/consensus/agent_status"
 RUN_STATUS_TOPIC = "/consensus/run_status"
+
+#: What the ROS graph calls a node whose name discovery has not brought yet.
+UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
 
 #: How the supervisor's reason for a start that discovery never completed begins.
 NOT_READY = "not every agent was ready"
@@ -109,6 +115,8 @@ class RunStatus:
     version: str
     topologies: list | None = None
     reason: str = ""
+    #: drawn by the supervisor at its start: a latched status of another run is told apart by it
+    run_id: str = ""
 
     def values(self) -> dict[str, str]:
         values = {
@@ -123,6 +131,8 @@ class RunStatus:
             values["topologies"] = json.dumps(self.topologies)
         if self.reason:
             values["reason"] = self.reason
+        if self.run_id:
+            values["run_id"] = self.run_id
         return values
 
     @classmethod
@@ -141,6 +151,7 @@ class RunStatus:
                 values["version"],
                 None if topologies is None else json.loads(topologies),
                 values.get("reason", ""),
+                values.get("run_id", "")[:64],
             )
         except (KeyError, ValueError, TypeError) as error:
             raise InputError(

@@ -25,8 +25,12 @@ from ..errors import InputError
 from ..schedule import draw_schedule, initial_model_state
 from ..state_layout import StateLayout
 from ..topology import laplacian, validate_team_topology
-from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, SUPERVISOR_TIMEOUT, AwakeClock,
-               Drop, HoldInput, Level, Phase, PublishState, Report, agent_name)
+from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, RUN_STATUS_TOPIC,
+               SAMPLE_TOPIC, SUPERVISOR_TIMEOUT, TOPOLOGY_WAIT, AwakeClock, Drop, HoldInput,
+               Level, Phase, PublishState, Report, agent_name)
+
+#: The topics only the supervisor publishes: a second publisher is an intruder.
+SUPERVISOR_TOPICS = (SAMPLE_TOPIC, RUN_STATUS_TOPIC)
 
 #: Samples back whose late states are expected (a neighbour of others, still on its way).
 RECENT_INSTANTS = 4
@@ -72,6 +76,8 @@ class AgentMachine:
         self.failure: str | None = None
 
         self.clock = AwakeClock(now)
+        self.run_id: str | None = None      # of the run this agent joined (its first status)
+        self._topology_wait: tuple | None = None   # (sample, since, reported) while one is missing
         self.started = False
         self.heard_supervisor = 0.0                          # on the awake clock
         self._reported_readers: int | None = None
@@ -133,10 +139,39 @@ class AgentMachine:
             return self._fail(
                 f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input"
             )
-        return []
+        return self._topology_overdue(awake)
 
-    def on_run_status(self, phase: Phase) -> list:
-        """Any run status is a sign of the supervisor's life; a final one ends the agent."""
+    def _topology_overdue(self, awake: float) -> list:
+        """Report, once, a topology the current sample names that has not come in TOPOLOGY_WAIT."""
+        if self.current is None or self.current[2] in self.rows:
+            self._topology_wait = None
+            return []
+        if self._topology_wait is None or self._topology_wait[0] != self.current:
+            self._topology_wait = (self.current, awake, False)
+            return []
+        current, since, reported = self._topology_wait
+        if reported or awake - since < TOPOLOGY_WAIT:
+            return []
+        self._topology_wait = (current, since, True)
+        k, _, topology_id = current
+        return [self.report(f"sample {k} names topology {topology_id}, not received in "
+                            f"{TOPOLOGY_WAIT:.1f} s", Level.WARN, sample=k,
+                            waiting_for_topology=topology_id)]
+
+    def on_run_status(self, phase: Phase, run_id: str = "") -> list:
+        """
+        Take a run status: a sign of the supervisor's life; a final one ends the agent.
+
+        The agent joins the run of the first waiting or running status it hears; a status of
+        another run (latched by an old supervisor, or forged) is counted and changes nothing,
+        and so is a final status before the agent has joined a run.
+        """
+        if self.run_id is None:
+            if phase.ended:
+                return self._drop("status of no run joined", f"{phase.value} of run {run_id!r}")
+            self.run_id = run_id
+        elif run_id != self.run_id:
+            return self._drop("status of another run", f"{phase.value} of run {run_id!r}")
         self.heard_supervisor = self.clock.awake
         if phase == Phase.RUNNING:
             self.started = True   # from now on a silent supervisor is noticed, first sample or not
@@ -346,6 +381,7 @@ class HostMachine:
         ]
         self.name = f"agent_host_{self.agents[0].agent_id}"
         self._last_heartbeat = now
+        self._intruders: set[tuple] = set()
 
     @property
     def done(self) -> bool:
@@ -380,6 +416,22 @@ class HostMachine:
     def on_discovery(self, readers_matched: bool, state_readers: list[int]) -> list:
         return [action for agent, readers in zip(self.agents, state_readers)
                 for action in agent.on_discovery(readers_matched, readers, self.name)]
+
+    def on_graph(self, publishers: dict[str, list[str]]) -> list:
+        """
+        Report, once each, a second publisher of a topic only the supervisor publishes.
+
+        ``publishers`` holds the nodes' full names by topic. Without authentication an agent
+        cannot tell whose sample or status it reads; it names the intruder to the supervisor.
+        """
+        actions = []
+        for topic in SUPERVISOR_TOPICS:
+            nodes = tuple(sorted(publishers.get(topic, [])))[:16]
+            if len(nodes) > 1 and (topic, nodes) not in self._intruders:
+                self._intruders.add((topic, nodes))
+                actions.append(Report(None, "intruder", Level.WARN,
+                                      (("topic", topic), ("publishers", ",".join(nodes)))))
+        return actions
 
 
 def schedule_index(config) -> dict[int, int]:

@@ -27,33 +27,11 @@ from ..schedule import draw_schedule
 from ..simulate import SimulationResult, state_disagreement, state_lyapunov
 from ..state_layout import StateLayout
 from ..topology import nonzero_spectrum, random_topologies, validate_topology
-from . import (
-    AGENT_TIMEOUT,
-    ALIVE,
-    LOSS_POLICIES,
-    NOT_READY,
-    READY,
-    SAMPLE_TOPIC,
-    STATES_TOPIC,
-    SUPERVISOR_START_TIMEOUT,
-    TOPOLOGY_TOPIC,
-    AwakeClock,
-    Drop,
-    Ended,
-    Level,
-    Log,
-    Phase,
-    Progress,
-    PublishRunStatus,
-    PublishSample,
-    PublishTopology,
-    RunStatus,
-    agent_index,
-    agent_name,
-)
+from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, RUN_STATUS_TOPIC,
+               SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock,
+               Drop, Ended, Level, Log, Phase, Progress, PublishRunStatus, PublishSample,
+               PublishTopology, RunStatus, UNNAMED_NODE, agent_index, agent_name)
 
-#: What the ROS graph calls a node whose name discovery has not brought yet.
-UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
 #: Graph checks a publisher may stay nameless before it counts as foreign.
 UNNAMED_CHECKS = 4
 #: s between two progress records.
@@ -62,7 +40,7 @@ PROGRESS_PERIOD = 0.2
 #: for stalled (every live agent process says it is alive every HEARTBEAT_PERIOD = 0.2 s).
 DEAF_AFTER = 0.5
 #: The topics whose publishers the supervisor checks against the team (by node's full name).
-WATCHED_TOPICS = (STATES_TOPIC, SAMPLE_TOPIC, TOPOLOGY_TOPIC)
+WATCHED_TOPICS = (STATES_TOPIC, SAMPLE_TOPIC, TOPOLOGY_TOPIC, RUN_STATUS_TOPIC)
 #: A sample whose missing agents are still heard (blocked, not dead) aborts after this many
 #: agent timeouts.
 STALL_TIMEOUTS = 5
@@ -73,13 +51,15 @@ class SupervisorMachine:
 
     def __init__(self, config, *, name: str = "/supervisor", now: float = 0.0, paced: bool = False,
                  time_scale: float = 1.0, start_timeout: float = SUPERVISOR_START_TIMEOUT,
-                 agent_timeout: float = AGENT_TIMEOUT, on_agent_loss: str = "abort", observers=()):
+                 agent_timeout: float = AGENT_TIMEOUT, on_agent_loss: str = "abort", observers=(),
+                 run_id: str = ""):
         if on_agent_loss not in LOSS_POLICIES:
             raise InputError(
                 f"on_agent_loss: must be one of {', '.join(LOSS_POLICIES)} (got {on_agent_loss!r})"
             )
         self.config = config
         self.name = name
+        self.run_id = run_id
         self.paced, self.time_scale = paced, time_scale
         self.start_timeout, self.agent_timeout, self.on_agent_loss = (
             start_timeout,
@@ -108,6 +88,7 @@ class SupervisorMachine:
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
         self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
         self.agent_nodes: dict[int, str] = {}               # agent -> the graph node it said it is
+        self._troubles: set[tuple] = set()                  # intruders and missing topologies
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
@@ -146,6 +127,7 @@ class SupervisorMachine:
                 __version__,
                 topologies,
                 reason,
+                self.run_id,
             ),
             level,
         )
@@ -218,14 +200,39 @@ class SupervisorMachine:
             return []
         if values.get("dropped"):
             self.agent_reports[name] = values["dropped"][:1000]
+        actions = self._heard_of_trouble(name, message, values)
         index = agent_index(name, self.config.agents)
         if message == READY and self.phase == Phase.WAITING:
             self.ready_agents[name] = values
             if index is not None and node:
                 self.agent_nodes[index] = node[:300]
         if level == Level.ERROR and not self.done and index is not None and self.active[index]:
-            return self._abort(now, f"{name} failed: {message[:200]}")
-        return []
+            return actions + self._abort(now, f"{name} failed: {message[:200]}")
+        return actions
+
+    def _heard_of_trouble(self, name: str, message: str, values: dict[str, str]) -> list:
+        """
+        Record, once each, an intruder an agent process sees and a topology an agent waits for.
+
+        A topology id this supervisor never published was named by a forged sample.
+        """
+        if message == "intruder":
+            what = ("intruder", values.get("topic", "")[:100], values.get("publishers", "")[:500])
+            text = f"{name[:100]} sees more than one publisher on {what[1]}: {what[2]}"
+        elif values.get("waiting_for_topology", "").isdigit():
+            topology = int(values["waiting_for_topology"][:12])
+            forged = topology > self.topology_id
+            what = ("topology never received", name[:100], topology)
+            text = (f"{name[:100]} waits for topology {topology}"
+                    + (", which this supervisor never published: a forged sample names it"
+                       if forged else ""))
+        else:
+            return []
+        if what in self._troubles or len(self._troubles) >= 64:
+            return []
+        self._troubles.add(what)
+        self.events.append({"sample": self.k, "event": what[0], "detail": text})
+        return [Log("error", text)]
 
     def on_malformed_state(self, detail: str) -> list:
         return self._drop("malformed state", detail) if self.phase == Phase.RUNNING else []
@@ -476,7 +483,7 @@ class SupervisorMachine:
         """
         own = {self.agent_nodes.get(i, "/" + agent_name(i)) for i in range(self.config.agents)}
         actions = []
-        for topic, allowed in zip(WATCHED_TOPICS, (own, {self.name}, {self.name})):
+        for topic, allowed in zip(WATCHED_TOPICS, (own, {self.name}, {self.name}, {self.name})):
             per_node: dict[str, int] = {}
             for node in publishers.get(topic, []):
                 per_node[node] = per_node.get(node, 0) + 1
