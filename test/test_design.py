@@ -97,6 +97,8 @@ regions = st.builds(
 )
 
 
+# A hang guard, not a speed target: 40 dense certificates took 270 s on a loaded machine.
+@pytest.mark.timeout(900)
 @settings(max_examples=40, deadline=None)
 @given(regions)
 def test_designed_gain_is_certified_over_random_regions(region):
