@@ -1,7 +1,7 @@
 """
 Many distributed runs in drop mode, each with one agent process killed or frozen at random.
 
-    python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 1.0] [--seed 0]
+    python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 2.0] [--seed 0]
 
 Each run: 6 agents in 6 processes, paced at 1 % of real time, recorded. At a random moment one
 random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGCONTed. Printed:
@@ -180,7 +180,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=12)
     parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--agent-timeout", type=float, default=1.0)
+    parser.add_argument("--agent-timeout", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = random.Random(args.seed)

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
-from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES
+from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT
 from .models import is_double_integrator
 
 EXIT_NOT_CERTIFIED = 1
@@ -446,6 +446,12 @@ def cmd_run(args) -> int:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
     if not args.agent_timeout > 0:
         raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
+    if args.transport == "default" and args.agent_timeout < MIN_SHM_AGENT_TIMEOUT:
+        raise InputError(
+            f"--agent-timeout: at least {MIN_SHM_AGENT_TIMEOUT} s over shared memory (got "
+            f"{args.agent_timeout}): a killed process can stall the others' writers for 1 s; "
+            "use --transport udp for less"
+        )
     agent_ids, supervisor_here = _agents_here(args, config)
     if (args.only_agents or args.skip_agents) and args.domain_id is None:
         raise InputError("--domain-id: every host of a run must use the same one; give it")

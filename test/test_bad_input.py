@@ -87,6 +87,7 @@ def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
     (["--time-scale", "nan"], "--time-scale: must be a finite number"),
     (["--agent-timeout", "inf"], "--agent-timeout: must be a finite number"),
     (["--time-scale", "-1"], "--time-scale: must be >= 0"),
+    (["--agent-timeout", "1.0"], "--agent-timeout: at least 1.5 s over shared memory"),
 ])
 def test_every_number_flag_is_checked_at_the_command_line(tmp_path, flags, fragment):
     config = write_config(tmp_path / "team.yaml")

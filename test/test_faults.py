@@ -231,7 +231,7 @@ def _wait_until_running(out, timeout=60):
 
 def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
     config = _write_config(tmp_path, 3000)
-    launcher, out = _launch(tmp_path, config, "--agent-timeout", "1.0")
+    launcher, out = _launch(tmp_path, config, "--agent-timeout", "2.0")
     try:
         _wait_until_running(out)
         os.kill(_pid_of("--ids 2 ", tmp_path), signal.SIGKILL)
@@ -242,7 +242,7 @@ def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         assert summary["outcome"] == "aborted" and summary["lost_agents"] == [2]
         (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
-        assert lost["waited_s"] < 1.0 + 0.5      # detected within agent_timeout (plus a tick)
+        assert lost["waited_s"] < 2.0 + 0.5      # detected within agent_timeout (plus a tick)
         assert time.monotonic() - killed_at < 30
         assert processes_mentioning(str(tmp_path)) == []
     finally:
@@ -251,7 +251,7 @@ def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
 
 def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
     config = _write_config(tmp_path, 1500)
-    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "1.0")
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0")
     try:
         _wait_until_running(out)
         os.kill(_pid_of("--ids 4 ", tmp_path), signal.SIGKILL)

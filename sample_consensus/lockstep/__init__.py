@@ -24,6 +24,11 @@ from ..errors import InputError
 
 #: s without an agent's state (and without any message of it) before the supervisor loses it.
 AGENT_TIMEOUT = 2.0
+#: Shortest AGENT_TIMEOUT over Fast DDS's shared memory: when a process is killed, the writers
+#: still delivering to its port may block for the port health check (1 s by default) before
+#: they move on. Seen here: three healthy agents silent 1.05 s after one was SIGKILLed, all lost
+#: with a 1.0 s timeout. Over UDP (--transport udp) no such stall exists.
+MIN_SHM_AGENT_TIMEOUT = 1.5
 #: s without a message from the supervisor, after the start, before agents hold zero and stop.
 SUPERVISOR_TIMEOUT = 3.0
 #: s an agent waits, on its awake clock, for the topology a sample names before it reports it
