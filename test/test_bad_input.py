@@ -116,12 +116,17 @@ def test_a_run_that_fails_before_its_first_sample_leaves_nothing(tmp_path):
 
 
 def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, monkeypatch):
-    """SIGTERM lands just after the child started: it is held until the child is recorded."""
+    """
+    Ctrl-C lands just after the child started: it is held until the child is recorded.
+
+    The handler in force is called directly, where Python would run it for a signal: the same
+    code path, without depending on when the interpreter gets to a pending signal.
+    """
     real_popen = subprocess.Popen
 
     def popen_then_signal(*args, **kwargs):
         process = real_popen(*args, **kwargs)
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
         return process
 
     children: list[Child] = []
@@ -129,7 +134,6 @@ def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, mo
     try:
         with pytest.raises(KeyboardInterrupt):
             _start(children, "sleeper", ["sleep", "60"], dict(os.environ), tmp_path)
-            time.sleep(5)     # the held signal is raised before this ends
         assert len(children) == 1 and children[0].process.poll() is None
     finally:
         stop_children(children, grace=2.0)
