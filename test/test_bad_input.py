@@ -131,10 +131,14 @@ def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, mo
 
     children: list[Child] = []
     monkeypatch.setattr(subprocess, "Popen", popen_then_signal)
+    # Ctrl-C raises, as in a terminal: a background job of a shell starts with SIGINT ignored
+    # (CI's), and _start rightly gives the held signal back to the handler it found.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
             _start(children, "sleeper", ["sleep", "60"], dict(os.environ), tmp_path)
         assert len(children) == 1 and children[0].process.poll() is None
     finally:
+        signal.signal(signal.SIGINT, previous)
         stop_children(children, grace=2.0)
     assert children[0].process.poll() is not None
