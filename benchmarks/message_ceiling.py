@@ -117,10 +117,8 @@ def _node_loop(
             sample_pub.publish(protocol.sample_message(0, 0, 0))
             while received["round"] < WARM_UP and time.monotonic() < deadline + 600:
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
-            start, first = (
-                time.perf_counter(),
-                received["round"],
-            )  # the workers' matches have settled
+            # the workers' matches have settled
+            start, first = time.perf_counter(), received["round"]
             while not done and time.monotonic() < deadline + 600:
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
             sample_pub.publish(protocol.sample_message(rounds, 0, 0))

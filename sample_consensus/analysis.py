@@ -56,12 +56,10 @@ class RecordedRun:
     version: str
     file_topologies: np.ndarray | None
     samples: list[tuple[int, int, int]] = field(default_factory=list)  # (k, t_k ns, topology id)
-    topologies: dict[int, tuple[int, np.ndarray]] = field(
-        default_factory=dict
-    )  # id -> (effective ns, W)
-    states: dict[tuple[int, int], tuple] = field(
-        default_factory=dict
-    )  # (t ns, agent) -> (p, v, u)
+    # id -> (effective ns, W)
+    topologies: dict[int, tuple[int, np.ndarray]] = field(default_factory=dict)
+    # (t ns, agent) -> (p, v, u)
+    states: dict[tuple[int, int], tuple] = field(default_factory=dict)
     duplicates: int = 0
     outcome: str = ""
 

@@ -256,9 +256,8 @@ def cmd_synthesize(args) -> int:
 
     region = _region(args)
     a, b = _system(args)
-    compare = (
-        _comparison_config(args.compare, region) if args.compare else None
-    )  # refused before solving
+    # refused before solving
+    compare = _comparison_config(args.compare, region) if args.compare else None
     result = synthesize(region, a, b)
     payload = {
         "K": result.gain,

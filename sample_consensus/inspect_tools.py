@@ -251,9 +251,8 @@ class _TeamView:
         if self.last_complete is not None and self.config is not None:
             stamp, states = self.last_complete
             n = self.config.agents
-            team = np.array(
-                [self.layout.array(states[i]) for i in range(n)]
-            )  # (agents, dimensions, n)
+            # (agents, dimensions, n)
+            team = np.array([self.layout.array(states[i]) for i in range(n)])
             lines.append(
                 f"at t = {stamp * 1e-9:.6f} s (sample {self.stamps.get(stamp)}): "
                 f"disagreement {state_disagreement(team):.3e}   V "

@@ -117,9 +117,8 @@ def child_environment(options: RunOptions, domain_id: int) -> dict:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
     if options.static_peers:
         env["ROS_STATIC_PEERS"] = options.static_peers
-    env.setdefault(
-        "FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport))
-    )  # Fast DDS 2.x
+    # Fast DDS 2.x
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport)))
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     env["PYTHONUNBUFFERED"] = "1"
     return env

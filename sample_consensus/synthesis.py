@@ -59,9 +59,8 @@ def _feasible(
     problem = cp.Problem(cp.Minimize(cp.trace(q)), constraints)
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter(
-                "ignore"
-            )  # 'optimal_inaccurate' is judged by the dense verification
+            # 'optimal_inaccurate' is judged by the dense verification
+            warnings.simplefilter("ignore")
             problem.solve(solver=solver)
     except cp.error.SolverError:
         return None

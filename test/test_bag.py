@@ -243,14 +243,12 @@ def test_sigkilled_recorder_loses_at_most_its_last_flush_interval(tmp_path):
         ]
         launcher.send_signal(signal.SIGINT)
         launcher.communicate(timeout=60)
-        messages = list(
-            iter_messages(bag)
-        )  # streams the truncated file up to its last complete record
+        # streams the truncated file up to its last complete record
+        messages = list(iter_messages(bag))
         assert len(messages) >= flushed["message_count"]
         last_log_time = max(t for _, t, _ in messages)
-        assert (
-            killed_at - last_log_time < 1.5e9
-        )  # flush interval 0.5 s, plus the timer's and our delay
+        # flush interval 0.5 s, plus the timer's and our delay
+        assert killed_at - last_log_time < 1.5e9
         stamps = {
             t
             for topic, _, msg in messages
@@ -294,9 +292,8 @@ def test_topics_echo_and_watch_see_a_system_in_another_process(tmp_path):
                 rows.get("/consensus/sample", [0, 0, "0"])[2] == "1"
 
         while time.monotonic() < deadline and not discovered():
-            listing = (
-                io.StringIO()
-            )  # the nodes start within seconds; list until all seven are discovered
+            # the nodes start within seconds; list until all seven are discovered
+            listing = io.StringIO()
             assert list_topics(3.0, listing) == 0 or time.monotonic() < deadline
             rows = {line.split()[0]: line.split() for line in listing.getvalue().splitlines()[1:]}
         assert rows["/consensus/states"][1] == "sensor_msgs/msg/JointState"

@@ -70,12 +70,10 @@ def test_rigorous_check_catches_what_a_coarse_grid_misses():
     gain = np.array([0.0005493413935484568, 0.022901166513204504])
     transform = np.array([[16.268636152694476, -10.764381541509065], [0.6185091077844418, 2.0]])
     coarse = np.linspace(0.1, 1.0, 10)
-    assert (
-        contraction_factor(coarse, region, gain, transform).max() < 1
-    )  # the coarse grid says yes
-    assert (
-        sigma_max(0.01, region.lambda_min, gain, transform) > 1
-    )  # but between 0 and 0.1 it is > 1
+    # the coarse grid says yes
+    assert contraction_factor(coarse, region, gain, transform).max() < 1
+    # but between 0 and 0.1 it is > 1
+    assert sigma_max(0.01, region.lambda_min, gain, transform) > 1
     assert not prove_contraction(gain, transform, region).certified
     assert not certify(gain, transform, region).certified  # the refined grid sees it too
 

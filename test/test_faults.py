@@ -267,9 +267,8 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
             and rebuilt[0]["sample"] == lost["sample"]
             and rebuilt[0]["agents"] == [0, 1, 2, 3, 5]
         )
-        assert (
-            summary["lyapunov_decreased_every_sample"] is True
-        )  # from the rebuild on, over the team
+        # from the rebuild on, over the team
+        assert summary["lyapunov_decreased_every_sample"] is True
         data = np.load(out / "trajectories.npz")
         d = data["disagreement"][0]
         assert d[-1] < 1e-3 * d[lost["sample"]]

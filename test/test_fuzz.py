@@ -203,15 +203,12 @@ def test_cdr_reader_reads_a_big_endian_joint_state():
     """Written by hand from the CDR rules: fields aligned from the end of the 4-byte header."""
     import struct
 
-    body = (
-        struct.pack(">iI", 7, 9) + struct.pack(">I", 8) + b"agent_1\x00"
-    )  # stamp, frame id (offset 8..19)
-    body += (
-        struct.pack(">I", 1) + struct.pack(">I", 2) + b"x\x00" + b"\x00\x00"
-    )  # one name, padded to 32
+    # stamp, frame id (offset 8..19)
+    body = struct.pack(">iI", 7, 9) + struct.pack(">I", 8) + b"agent_1\x00"
+    # one name, padded to 32
+    body += struct.pack(">I", 1) + struct.pack(">I", 2) + b"x\x00" + b"\x00\x00"
     body += struct.pack(">I", 1) + b"\x00" * 4 + struct.pack(">d", 1.5)  # position, aligned to 40
-    body += (
-        struct.pack(">I", 0) + struct.pack(">I", 1) + struct.pack(">d", -2.0)
-    )  # no velocity; effort at 56
+    # no velocity; effort at 56
+    body += struct.pack(">I", 0) + struct.pack(">I", 1) + struct.pack(">d", -2.0)
     fields = decode_joint_state(b"\x00\x00\x00\x00" + body)
     assert fields == (7, 9, "agent_1", ["x"], [1.5], [], [-2.0])

@@ -81,15 +81,12 @@ def certified_config(model, **extra):
 @pytest.mark.parametrize(
     "model",
     [
-        dict(
-            model="single_integrator", gain=[0.9], transform=[1.0]
-        ),  # |1 - 0.9 h lambda| <= 0.8 on the region
+        # |1 - 0.9 h lambda| <= 0.8 on the region
+        dict(model="single_integrator", gain=[0.9], transform=[1.0]),
         ("damped_double_integrator", {}),
         ("vehicle", dict(time_constant=0.3)),
-        (
-            "custom",
-            dict(A=[[0.0, 1.0], [0.0, 0.0]], B=[[1.0, 0.0], [0.0, 1.0]]),
-        ),  # two inputs per axis
+        # two inputs per axis
+        ("custom", dict(A=[[0.0, 1.0], [0.0, 0.0]], B=[[1.0, 0.0], [0.0, 1.0]])),
     ],
 )
 def test_nodes_run_other_models_exactly_as_the_simulator(model):

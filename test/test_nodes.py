@@ -174,7 +174,6 @@ def test_paced_mode_waits_h_k_times_the_time_scale():
     supervisor = run_in_process(config, timeout=60, paced=True, time_scale=scale)
     assert supervisor.report["outcome"] == "finished" and supervisor.report["paced"] is True
     expected_wall = scale * float(np.sum(draw_schedule(config).h_ns)) * 1e-9
-    assert (
-        supervisor.report["wall_time_s"] >= expected_wall
-    )  # a lower bound: pacing never runs early
+    # a lower bound: pacing never runs early
+    assert supervisor.report["wall_time_s"] >= expected_wall
     assert_matches_simulator(supervisor, config)  # and pacing changes nothing in the numbers

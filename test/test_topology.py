@@ -15,9 +15,8 @@ from sample_consensus.topology import (
 )
 
 REGION = Region(1.0, 0.3, 6.0)
-RING = np.array(
-    [[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]], dtype=float
-)  # lambda = 2, 2, 4
+# lambda = 2, 2, 4
+RING = np.array([[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]], dtype=float)
 
 
 def test_valid_ring_returns_its_spectrum():

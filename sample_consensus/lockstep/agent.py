@@ -247,9 +247,8 @@ class AgentMachine:
             )
         states[index] = values
         if self.current is not None and self.current[1] == stamp_ns:
-            return (
-                self._advance()
-            )  # a state of another instant changes nothing until its sample starts
+            # a state of another instant changes nothing until its sample starts
+            return self._advance()
         return []
 
     # --- the sampled law --------------------------------------------------------------------
@@ -267,11 +266,8 @@ class AgentMachine:
                 and self.taken[:2] == (k, stamp_ns)
                 and topology_id > self.taken[2]
             ):
-                self.current = (
-                    k,
-                    stamp_ns,
-                    topology_id,
-                )  # re-issued with a newer topology: recompute u_k
+                # re-issued with a newer topology: recompute u_k
+                self.current = (k, stamp_ns, topology_id)
                 return []
             return self._drop("duplicate sample", f"sample {k} at t={stamp_ns} ns")
         if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
@@ -303,9 +299,8 @@ class AgentMachine:
         k, stamp_ns, topology_id = self.current
         first_issue: dict[int, int] = {}
         for later, _, newer in self.pending_samples:
-            reissued = newer > first_issue.setdefault(
-                later, newer
-            )  # a replayed copy is no re-issue
+            # a replayed copy is no re-issue
+            reissued = newer > first_issue.setdefault(later, newer)
             if reissued and newer > topology_id and newer in self.rows:
                 row = self.rows[newer][0][0]
                 if all(row[j] == 0 for j in missing) and row.any():
@@ -345,9 +340,8 @@ class AgentMachine:
                 self.neighbour_states.clear()
                 self.pending_samples.clear()
                 return actions + [self.report("dropped from the team", sample=k)]
-            states = self.neighbour_states[
-                stamp_ns
-            ]  # our own state is in since the sample started
+            # our own state is in since the sample started
+            states = self.neighbour_states[stamp_ns]
             missing = [j for j in neighbours if j not in states]
             if missing:
                 if not self._route_around(missing):

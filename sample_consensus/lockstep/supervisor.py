@@ -93,9 +93,8 @@ class SupervisorMachine:
         self.dropped: dict[str, int] = {}
         self.events: list[dict] = []
         self.foreign_publishers: set[tuple[str, str]] = set()
-        self._unnamed_checks: dict[str, int] = (
-            {}
-        )  # topic -> checks in a row with a nameless publisher
+        # topic -> checks in a row with a nameless publisher
+        self._unnamed_checks: dict[str, int] = {}
         self.k = -1                                          # last sample published
         self.topology_id = -1                                # last topology published
         self.in_force: np.ndarray | None = None
