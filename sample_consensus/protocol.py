@@ -63,46 +63,29 @@ from .state_layout import StateLayout
 
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
+
+def _reliable(durability: DurabilityPolicy, depth: int | None = None) -> QoSProfile:
+    """Return a reliable profile keeping the last ``depth`` messages (None: all of them)."""
+    if depth is None:
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=durability)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
 #: Samples and states: reliable and volatile, 64 messages kept per writer (the lockstep keeps
 #: every reader within a couple of samples of every writer, so none is overwritten undelivered).
 #: Volatile because transient-local cost about 30% of the distributed rate here; the start is
 #: gated on discovery instead, on both sides of every match (see AgentHost and SupervisorNode).
-STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=64,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+STREAM_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=64)
 #: Their readers keep everything: one reader takes the states of all N agents of a sample.
-STREAM_READER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+STREAM_READER_QOS = _reliable(DurabilityPolicy.VOLATILE)
 #: Topologies are rare and a late subscriber wants the one in force: transient-local.
-TOPOLOGY_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=64,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-TOPOLOGY_READER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+TOPOLOGY_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=64)
+TOPOLOGY_READER_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 #: Readers of a latched topic with many writers keep every writer's last message.
-LATCHED_READER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+LATCHED_READER_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 #: Every topic of the system: (name, message type, writers' QoS, readers' QoS), for tools that
@@ -350,15 +333,16 @@ def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
     return RunStatus.decode(msg.message, status_values(msg))
 
 
-def publishers_of(node: Node, topic: str) -> list[str]:
+def publishers_by_topic(node: Node, topics) -> dict[str, list[str]]:
     """
-    Return the full names (/namespace/name) of the nodes publishing ``topic``.
+    Return the full names (/namespace/name) of the nodes publishing each of ``topics``.
 
     A publisher whose name discovery has not brought yet is UNNAMED_NODE.
     """
-    return [UNNAMED_NODE if info.node_name == UNNAMED_NODE
-            else f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-            for info in node.get_publishers_info_by_topic(topic)]
+    return {topic: [UNNAMED_NODE if info.node_name == UNNAMED_NODE
+                    else f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    for info in node.get_publishers_info_by_topic(topic)]
+            for topic in topics}
 
 
 # --- parameters -------------------------------------------------------------------------------
