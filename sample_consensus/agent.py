@@ -150,8 +150,8 @@ class AgentHost(Node):
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
         )
         self._apply([machine.report("waiting for discovery") for machine in self.machine.agents])
-        self._graph_checked = time.monotonic()
         self.watch_timer = self.create_timer(0.02, self._tick)
+        self.graph_timer = self.create_timer(RUN_STATUS_PERIOD, self._check_graph)
 
     @property
     def done(self) -> bool:
@@ -178,12 +178,10 @@ class AgentHost(Node):
                 agent.state_publisher.get_subscription_count() for agent in self.agents.values()
             ]
             actions += self.machine.on_discovery(matched, readers)
-        now = time.monotonic()
-        if now - self._graph_checked >= RUN_STATUS_PERIOD:
-            self._graph_checked = now
-            actions += self.machine.on_graph(
-                {topic: protocol.publishers_of(self, topic) for topic in SUPERVISOR_TOPICS})
         self._apply(actions)
+
+    def _check_graph(self) -> None:
+        self._apply(self.machine.on_graph(protocol.publishers_by_topic(self, SUPERVISOR_TOPICS)))
 
     def _on_run_status(self, msg: DiagnosticStatus) -> None:
         try:

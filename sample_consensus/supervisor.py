@@ -155,14 +155,7 @@ class SupervisorNode(Node):
             self._heartbeat()
 
     def _heartbeat(self) -> None:
-        publishers = (
-            {
-                topic: protocol.publishers_of(self, topic)
-                for topic in WATCHED_TOPICS
-            }
-            if not self.done
-            else {}
-        )
+        publishers = protocol.publishers_by_topic(self, WATCHED_TOPICS) if not self.done else {}
         self._apply(self.machine.on_heartbeat(publishers))
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
