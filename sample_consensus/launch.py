@@ -27,13 +27,8 @@ import yaml
 
 from .config import ExperimentConfig
 from .errors import InputError
-from .lockstep import (
-    AGENT_TIMEOUT,
-    LOSS_POLICIES,
-    NOT_READY,
-    SUPERVISOR_START_TIMEOUT,
-    SUPERVISOR_TIMEOUT,
-)
+from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT,
+                       SUPERVISOR_TIMEOUT)
 
 
 @dataclass
@@ -66,9 +61,8 @@ class RunOptions:
     supervisor_timeout: float = SUPERVISOR_TIMEOUT
     agent_ids: list | None = None        # the agents this host runs (None: all)
     supervisor: bool = True              # whether this host runs the supervisor
-    static_peers: str | None = (
-        None  # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
-    )
+    # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
+    static_peers: str | None = None
     transport: str = "default"           # or "udp": no shared memory (hosts, network namespaces)
     extra_env: dict = field(default_factory=dict)
     namespace: str | None = None  # pattern of each agent process's namespace, e.g. robot_{i}

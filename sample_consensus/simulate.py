@@ -63,9 +63,8 @@ class SimulationResult:
     weights: np.ndarray | None = None    # (runs, topologies, agents, agents)
     position: np.ndarray | None = None   # (runs, steps + 1, agents, dimensions) m
     velocity: np.ndarray | None = None   # m/s
-    state: np.ndarray | None = (
-        None  # (runs, steps + 1, agents, dimensions, n), models other than the DI
-    )
+    #: (runs, steps + 1, agents, dimensions, n), models other than the double integrator
+    state: np.ndarray | None = None
 
     @property
     def sample_times(self) -> np.ndarray:
