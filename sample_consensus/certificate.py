@@ -69,10 +69,13 @@ class Certificate:
     worst_h: float            # where it was found
     worst_lambda: float
     sigma_max_at_hmax: float
-    small_h_slope: float      # must be < 0
+    small_h_slope: float | None  # must be < 0 if h reaches 0 (h_min = 0), else None
     certified_rate: float     # alpha: V(t_k) <= exp(-alpha t_k) V(0), per second
-    h_min: float
+    grid_start: float         # the first h checked
     grid_points: int
+    input_delay: float = 0.0  # tau_max of the region, s (delay.py)
+    h_min: float = 0.0        # shortest sampling interval of the region, s
+    worst_tau: float = 0.0    # the delay at the worst point found
 
     def as_dict(self) -> dict:
         return {key: getattr(self, key) for key in self.__dataclass_fields__}
@@ -101,30 +104,39 @@ def refine_around_peaks(grid: np.ndarray, rho, rounds: int = 3, peaks: int = 8, 
 
 
 def certify(gain, transform, region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B,
-            points: int = 400) -> Certificate:
-    """Check sigma_max(T^-1 S(h, lambda) T) < 1 for h in (0, hmax], lambda in the region."""
+            points: int = 400, h_min: float = 0.0) -> Certificate:
+    """
+    Check sigma_max(T^-1 S(h, lambda) T) < 1 for h in (0, hmax], lambda in the region.
+
+    With h_min > 0 the intervals are [h_min, hmax] instead, and the small-h limit is not needed.
+    """
     def rho(grid):
         return contraction_factor(grid, region, gain, transform, a, b)
 
-    grid, values = refine_around_peaks(h_grid(region.hmax, points), rho)
+    grid = h_grid(region.hmax, points)
+    if h_min > 0:
+        grid = np.unique(np.concatenate([[h_min], grid[grid > h_min]]))
+    grid, values = refine_around_peaks(grid, rho)
     worst = int(np.argmax(values))
     ends = np.array([region.lambda_min, region.lambda_max])
     worst_lambda = float(ends[np.argmax(sigma_max(grid[worst], ends, gain, transform, a, b))])
     slope = small_h_slope(region, gain, transform, a, b)
     with np.errstate(divide="ignore"):
         rates = -np.log(values) / grid
-    rate = float(min(rates.min(), -slope))
-    certified = bool(values.max() < 1.0 and slope < 0.0)
+    slope_needed = h_min == 0
+    rate = float(min(rates.min(), -slope) if slope_needed else rates.min())
+    certified = bool(values.max() < 1.0 and (slope < 0.0 or not slope_needed))
     return Certificate(
         certified=certified,
         sigma_max=float(values[worst]),
         worst_h=float(grid[worst]),
         worst_lambda=worst_lambda,
         sigma_max_at_hmax=float(values[-1]),
-        small_h_slope=slope,
+        small_h_slope=slope if slope_needed else None,
         certified_rate=rate if certified else 0.0,
-        h_min=float(grid[0]),
+        grid_start=float(grid[0]),
         grid_points=int(grid.size),
+        h_min=float(h_min),
     )
 
 

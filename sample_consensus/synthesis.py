@@ -23,6 +23,38 @@ from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
 from .errors import InputError
 
 
+def largest_rate(feasible, iterations: int):
+    """
+    Bisection on the rate: None if even alpha = 0 fails, else the largest feasible alpha found.
+
+    Rates span decades (0.002 /s for the paper's Example 1), so the bracket is found by factors
+    of 4 from 1 /s before the bisection refines it: relative, not absolute, resolution.
+    """
+    best = feasible(0.0)
+    if best is None:
+        return None
+    low, high = 0.0, 1.0
+    found = feasible(high)
+    while found is not None and high < 1e6:
+        low, best = high, found
+        high *= 4.0
+        found = feasible(high)
+    while low == 0.0 and high > 1e-9:
+        found = feasible(high / 4.0)
+        if found is not None:
+            low, best = high / 4.0, found
+        else:
+            high /= 4.0
+    for _ in range(iterations):
+        mid = 0.5 * (low + high)
+        found = feasible(mid)
+        if found is None:
+            high = mid
+        else:
+            low, best = mid, found
+    return low, best
+
+
 @dataclass(frozen=True)
 class Synthesis:
     gain: np.ndarray          # K (m x n)
@@ -38,7 +70,8 @@ class Synthesis:
 
 
 def _feasible(
-    alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str
+    alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str,
+    small_h: bool = True,
 ):
     import cvxpy as cp
 
@@ -53,9 +86,10 @@ def _feasible(
             rho2 = float(np.exp(-2.0 * alpha * h))
             block = cp.bmat([[rho2 * q, sq.T], [sq, q]])
             constraints.append(0.5 * (block + block.T) >> 0)
-        closed = a @ q - lam * b @ y
-        lyap = closed + closed.T + 2.0 * alpha * q
-        constraints.append(0.5 * (lyap + lyap.T) << 0)
+        if small_h:
+            closed = a @ q - lam * b @ y
+            lyap = closed + closed.T + 2.0 * alpha * q
+            constraints.append(0.5 * (lyap + lyap.T) << 0)
     problem = cp.Problem(cp.Minimize(cp.trace(q)), constraints)
     try:
         with warnings.catch_warnings():
@@ -70,33 +104,35 @@ def _feasible(
 
 
 def synthesize(region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B, grid_points: int = 40,
-               iterations: int = 14, solver: str = "CLARABEL") -> Synthesis:
-    """Bisection on alpha over SDPs in (Q, Y); K = Y Q^-1, T = chol(Q)."""
+               iterations: int = 14, solver: str = "CLARABEL", h_min: float = 0.0) -> Synthesis:
+    """
+    Bisection on alpha over SDPs in (Q, Y); K = Y Q^-1, T = chol(Q).
+
+    With h_min > 0 the intervals are [h_min, hmax]: no small-h limit to impose.
+    """
     a, b = np.asarray(a, float), np.asarray(b, float)
     hs = h_grid(region.hmax, grid_points)
     hs = hs[hs >= region.hmax * 1e-3]
-    best = _feasible(0.0, hs, region, a, b, solver)
-    if best is None:
+    if h_min > 0:
+        hs = np.unique(np.concatenate([[h_min], hs[hs > h_min]]))
+    small_h = h_min == 0
+
+    def feasible(alpha):
+        return _feasible(alpha, hs, region, a, b, solver, small_h)
+
+    found = largest_rate(feasible, iterations)
+    if found is None:
         raise InputError(
             f"no gain makes sigma_max(T^-1 S T) <= 1 on the grid for {region}: the region is too "
             "wide"
         )
-    low, high = 0.0, 1.0
-    while _feasible(high, hs, region, a, b, solver) is not None and high < 1e6:
-        low, high = high, 2.0 * high
-    for _ in range(iterations):
-        mid = 0.5 * (low + high)
-        found = _feasible(mid, hs, region, a, b, solver)
-        if found is None:
-            high = mid
-        else:
-            low, best = mid, found
+    low, best = found
     # back off a little so the certificate holds strictly between the SDP's grid points
     alpha = 0.98 * low
-    solution = _feasible(alpha, hs, region, a, b, solver) or best
+    solution = feasible(alpha) or best
     q, y = solution
     q = 0.5 * (q + q.T)
     gain = y @ np.linalg.inv(q)
     transform = np.linalg.cholesky(q)
-    verification = certify(gain, transform, region, a, b, points=4000)
+    verification = certify(gain, transform, region, a, b, points=4000, h_min=h_min)
     return Synthesis(gain, transform, alpha, verification, len(hs))
