@@ -176,9 +176,10 @@ def _system(args):
 
 def cmd_certify(args) -> int:
     from .certificate import certify
+    from .delay import certify_gain, largest_input_delay
 
     if args.config:
-        region, a, b, gain, transform = _controller_of_config(args)
+        region, delay_region, a, b, gain, transform = _controller_of_config(args)
     else:
         missing = [
             flag
@@ -193,6 +194,7 @@ def cmd_certify(args) -> int:
         if missing:
             raise InputError(f"{', '.join(missing)}: needed (or --config FILE)")
         region = _region(args)
+        delay_region = _delay_region(args, region)
         a, b = _system(args)
         n, m = b.shape
         gain = np.array(args.gain, dtype=float)
@@ -201,22 +203,56 @@ def cmd_certify(args) -> int:
                 f"--gain: needs m x n = {m} x {n} finite values, row by row (got {gain.tolist()})"
             )
         gain = gain.reshape(m, n)
-        if args.transform is None and n != 2:
+        if delay_region.delayed or args.max_input_delay:
+            transform = None if args.transform is None else _transform(args, n + m)
+        elif args.transform is None and n != 2:
             raise InputError(f"--transform: needed for this model (n x n = {n * n} values)")
-        transform = _transform(args, n)
-    certificate = certify(gain, transform, region, a, b)
-    payload = {"K": gain, "T": transform, "A": a, "B": b, **certificate.as_dict()}
-    if is_double_integrator(a, b):
+        else:
+            transform = _transform(args, n)
+    payload = {"K": gain, "A": a, "B": b}
+    if args.max_input_delay:
+        if delay_region.delayed or transform is not None or args.plot:
+            raise InputError("--max-input-delay: searches the delay bound and T; drop "
+                             "--input-delay, --transform and --plot")
+        payload["max_input_delay"], transform, certificate = largest_input_delay(
+            gain, region, args.h_min, a, b)
+        if certificate is None:
+            payload.update(certified=False, reason="not certified for any input delay tried")
+            _print(payload, args.json)
+            return EXIT_NOT_CERTIFIED
+    elif delay_region.delayed:
+        if args.plot:
+            raise InputError("--plot: the heatmap is of the system without delay")
+        transform, certificate = certify_gain(gain, delay_region, a, b, transform)
+    else:
+        certificate = certify(gain, transform, region, a, b, h_min=delay_region.h_min)
+    payload.update(T=transform, **certificate.as_dict())
+    if certificate.input_delay > 0:
+        payload["checked"] = (
+            "lambda exactly (M is affine in lambda: its two endpoints); (h, tau) sampled at "
+            f"{certificate.grid_points} points refined around the peaks, not proven between them"
+        )
+    elif is_double_integrator(a, b) and certificate.h_min == 0:
         payload["rigorous"] = _proof(gain, transform, region)
-    _heatmap(args, region, gain, transform, payload, a, b)
+    if certificate.input_delay == 0:
+        _heatmap(args, region, gain, transform, payload, a, b)
     _print(payload, args.json)
     return 0 if certificate.certified else EXIT_NOT_CERTIFIED
 
 
+def _delay_region(args, region):
+    """--input-delay and --h-min (h_min = the delay bound unless given) around the region."""
+    from .delay import DelayRegion
+
+    tau = 0.0 if args.input_delay is None else args.input_delay
+    return DelayRegion(region, tau, tau if args.h_min is None else args.h_min)
+
+
 def _controller_of_config(args):
-    """(region, A, B, K, T) of --config, which stands alone: no region, model or gain flags."""
+    """(region, delay region, A, B, K, T) of --config, which stands alone: no flags of its own."""
     from .config import load_config
     from .controller import resolve_controller
+    from .delay import DelayRegion
 
     given = [
         flag
@@ -228,17 +264,25 @@ def _controller_of_config(args):
             ("--lambda-max", args.lambda_max),
             ("--A", args.A),
             ("--B", args.B),
+            ("--input-delay", args.input_delay),
+            ("--h-min", args.h_min),
         )
         if value is not None
     ]
     if given or args.model != "double_integrator":
         raise InputError(
-            "--config: the file gives the model, region, K and T; drop "
+            "--config: the file gives the model, region, delay, K and T; drop "
             f"{', '.join(given) or '--model'}"
         )
     config = load_config(args.config)
-    a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
-    return config.region, a, b, gain, transform
+    delay_region = DelayRegion(config.region, config.delay_bounds[1], config.h_min)
+    if config.delayed:
+        from .controller import delayed_controller
+
+        a, b, gain, transform, _ = delayed_controller(config)
+    else:
+        a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
+    return config.region, delay_region, a, b, gain, transform
 
 
 def _proof(gain, transform, region) -> dict:
@@ -255,10 +299,13 @@ def cmd_synthesize(args) -> int:
     from .synthesis import synthesize
 
     region = _region(args)
+    delay_region = _delay_region(args, region)
     a, b = _system(args)
+    if delay_region.delayed:
+        return _synthesize_delayed(args, delay_region, a, b)
     # refused before solving
     compare = _comparison_config(args.compare, region) if args.compare else None
-    result = synthesize(region, a, b)
+    result = synthesize(region, a, b, h_min=delay_region.h_min)
     payload = {
         "K": result.gain,
         "T": result.transform,
@@ -273,11 +320,35 @@ def cmd_synthesize(args) -> int:
     if is_double_integrator(a, b):
         payload["rigorous"] = _proof(result.gain, result.transform, region)
         paper = design_gain(region)
-        paper_rate = certify(paper.gain, paper.transform, region).certified_rate
+        paper_rate = certify(
+            paper.gain, paper.transform, region, h_min=delay_region.h_min).certified_rate
         payload["paper_design"] = {"K": paper.gain, "certified_rate": paper_rate,
                                    "ratio": result.verification.certified_rate / paper_rate}
     if compare is not None:
         payload["comparison"] = _compare_on_schedules(args, compare, result)
+    _print(payload, args.json)
+    return 0 if result.verification.certified else EXIT_NOT_CERTIFIED
+
+
+def _synthesize_delayed(args, delay_region, a, b) -> int:
+    """Synthesis for a region with an input delay (delay.py), against the paper's gain."""
+    from .delay import certify_gain, synthesize_delayed
+    from .design import design_gain
+
+    if args.compare or args.plot:
+        raise InputError("--compare, --plot: for the system without delay")
+    result = synthesize_delayed(delay_region, a, b)
+    payload = {
+        "K": result.gain,
+        "T": result.transform,
+        "sdp_rate": result.design_rate,
+        **result.verification.as_dict(),
+    }
+    if is_double_integrator(a, b):
+        paper = design_gain(delay_region.region)
+        _, paper_certificate = certify_gain(paper.gain, delay_region)
+        payload["paper_design"] = {"K": paper.gain, "certified": paper_certificate.certified,
+                                   "certified_rate": paper_certificate.certified_rate}
     _print(payload, args.json)
     return 0 if result.verification.certified else EXIT_NOT_CERTIFIED
 
@@ -336,15 +407,18 @@ def cmd_simulate(args) -> int:
     from tqdm import tqdm
 
     from .certificate import certify
-    from .controller import resolve_controller
+    from .controller import delayed_controller, resolve_controller
     from .plots import disagreement_figure, lyapunov_figure
     from .simulate import simulate, simulate_linear
 
     config = _load(args)
     if args.runs < 1:
         raise InputError(f"--runs: must be >= 1 (got {args.runs})")
-    a, b, gain, transform = resolve_controller(config)
-    certificate = certify(gain, transform, config.region, a, b)
+    if config.delayed:
+        a, b, gain, transform, certificate = delayed_controller(config)
+    else:
+        a, b, gain, transform = resolve_controller(config)
+        certificate = certify(gain, transform, config.region, a, b, h_min=config.h_min)
     out = _output_folder(Path(args.out), "--out")
     if args.save_trajectories:
         from .config import MAX_TRAJECTORY_VALUES
@@ -356,7 +430,7 @@ def cmd_simulate(args) -> int:
                 f"than {MAX_TRAJECTORY_VALUES:.0e}; fewer runs, or no saved trajectories"
             )
     out.mkdir(parents=True, exist_ok=True)
-    if config.double_integrator:
+    if config.double_integrator and not config.delayed:
         with tqdm(
             total=config.steps, desc="samples", unit="step", disable=None, file=sys.stderr
         ) as bar:
@@ -391,6 +465,7 @@ def cmd_simulate(args) -> int:
         "B": b,
         "certified": certificate.certified,
         "certified_rate": certificate.certified_rate,
+        "certificate": certificate.as_dict(),
         "final_disagreement": {
             "max": result.disagreement[:, -1].max(),
             "median": float(np.median(result.disagreement[:, -1])),
@@ -601,6 +676,12 @@ def build_parser() -> argparse.ArgumentParser:
             "--plot", help="write the sigma_max heatmap over the region to this PNG file"
         )
 
+    def delay_flags(p):
+        p.add_argument("--input-delay", type=_finite, metavar="TAU_MAX",
+                       help="s, the longest delay before u_k acts (beyond the paper)")
+        p.add_argument("--h-min", type=_finite,
+                       help="s, the shortest sampling interval (default: the delay bound)")
+
     p = sub.add_parser("design", help="Algorithm 1's gain for a region, with its certificate")
     region_flags(p)
     p.set_defaults(func=cmd_design)
@@ -639,6 +720,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     region_flags(p, required=False)
     model_flags(p)
+    delay_flags(p)
+    p.add_argument("--max-input-delay", action="store_true",
+                   help="the largest delay bound certified for the gain (bisection)")
     p.set_defaults(func=cmd_certify)
 
     p = sub.add_parser(
@@ -646,6 +730,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     region_flags(p)
     model_flags(p)
+    delay_flags(p)
     p.add_argument(
         "--compare",
         metavar="CONFIG",

@@ -53,6 +53,9 @@ class ExperimentConfig:
     transform: (
         tuple
     ) = ()  # T row by row (n x n), the certificate's coordinates; empty: Algorithm 1's
+    h_min: float = 0.0       # s, shortest sampling interval (intervals are in [h_min, hmax))
+    #: s, the delay before u_k acts, per sample: () none, (tau,) constant, (low, high) uniform
+    input_delay: tuple = ()
     base_dir: str = field(default="", compare=False)  # resolves a relative topology_file
 
     @property
@@ -69,6 +72,17 @@ class ExperimentConfig:
     def region(self) -> Region:
         return Region(self.hmax, self.lambda_min, self.lambda_max)
 
+    @property
+    def delay_bounds(self) -> tuple[float, float]:
+        """Return the smallest and largest input delay, s ((0, 0) without a delay)."""
+        if not self.input_delay:
+            return 0.0, 0.0
+        return self.input_delay[0], self.input_delay[-1]
+
+    @property
+    def delayed(self) -> bool:
+        return self.delay_bounds[1] > 0
+
     def topology_path(self) -> Path | None:
         if not self.topology_file:
             return None
@@ -84,7 +98,7 @@ class ExperimentConfig:
     def parameters(self) -> dict[str, Any]:
         """Return the config as ROS parameter values (the topology file as an absolute path)."""
         values = {key: getattr(self, key) for key in KEYS}
-        for key in ("gain", "A", "B", "transform"):
+        for key in ("gain", "A", "B", "transform", "input_delay"):
             values[key] = [float(v) for v in getattr(self, key)]
         path = self.topology_path()
         values["topology_file"] = str(path.resolve()) if path else ""
@@ -120,6 +134,8 @@ OPTIONAL = (
     "A",
     "B",
     "transform",
+    "h_min",
+    "input_delay",
 )
 MATRICES = ("gain", "A", "B", "transform")
 #: Largest team: a topology is an N x N matrix whose spectrum is checked at every switch.
@@ -148,6 +164,20 @@ def _real(key: str, value: Any, low: float | None = None, strict: bool = False) 
     if low is not None and (value <= low if strict else value < low):
         raise InputError(f"{key}: must be {'>' if strict else '>='} {low} (got {value})")
     return value
+
+
+def _input_delay(value: Any) -> tuple:
+    """Check a number, or [low, high] drawn uniformly per sample; () or [] for none."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) > 2:
+        raise InputError(
+            f"input_delay: must be a number of seconds or [low, high] (got {brief(value)})"
+        )
+    bounds = tuple(_real(f"input_delay[{i}]", v, 0.0) for i, v in enumerate(value))
+    if len(bounds) == 2 and bounds[0] > bounds[1]:
+        raise InputError(f"input_delay: low must be <= high (got {list(bounds)})")
+    return bounds
 
 
 def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> ExperimentConfig:
@@ -206,6 +236,8 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         model=model,
         damping=_real("damping", values.get("damping", 0.5)),
         time_constant=_real("time_constant", values.get("time_constant", 0.5), 0.0, strict=True),
+        h_min=_real("h_min", values.get("h_min", 0.0), 0.0),
+        input_delay=_input_delay(values.get("input_delay", ())),
         base_dir=str(base_dir),
         **matrices,
     )
@@ -214,6 +246,15 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         raise InputError(
             "hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got "
             f"{config.hmax})"
+        )
+    if round(config.h_min * 1e9) + 1 >= round(config.hmax * 1e9):
+        raise InputError(
+            f"h_min: must be below hmax = {config.hmax} s by more than 1 ns (got {config.h_min})"
+        )
+    if config.delay_bounds[1] > config.h_min:
+        raise InputError(
+            f"input_delay: at most h_min = {config.h_min} s, or a sample could come before the "
+            f"previous input was applied (got {list(config.input_delay)}; set h_min)"
         )
     if config.agents > MAX_AGENTS:
         raise InputError(f"agents: at most {MAX_AGENTS} (got {config.agents}): each topology is "

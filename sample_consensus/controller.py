@@ -36,11 +36,7 @@ def resolve_controller(config: ExperimentConfig, synthesize_missing: bool = True
 
         result = synthesize(config.region, a, b)
         return a, b, result.gain, result.transform
-    if len(config.gain) != m * n:
-        raise InputError(
-            f"gain: the {config.model} model needs m x n = {m} x {n} entries (got "
-            f"{len(config.gain)})"
-        )
+    gain = _given_gain(config, m, n)
     if len(config.transform) != n * n:
         raise InputError(
             f"transform: a given gain needs T, n x n = {n} x {n} entries (got "
@@ -49,10 +45,55 @@ def resolve_controller(config: ExperimentConfig, synthesize_missing: bool = True
     transform = np.array(config.transform).reshape(n, n)
     if abs(np.linalg.det(transform)) < 1e-12:
         raise InputError("transform: T must be invertible")
-    return a, b, np.array(config.gain).reshape(m, n), transform
+    return a, b, gain, transform
+
+
+def _given_gain(config: ExperimentConfig, m: int, n: int) -> np.ndarray:
+    if len(config.gain) != m * n:
+        raise InputError(
+            f"gain: the {config.model} model needs m x n = {m} x {n} entries (got "
+            f"{len(config.gain)})"
+        )
+    return np.array(config.gain).reshape(m, n)
+
+
+def delayed_controller(config: ExperimentConfig):
+    """
+    Return (A, B, K, T, certificate) for a config with an input delay (delay.py).
+
+    K as ``resolve_controller`` gives it, or a delayed synthesis for models other than the
+    double integrator; T ((n + m) square) from the config, or searched for K by the SDP. The
+    certificate is for the config's region, delay bound and h_min.
+    """
+    from .delay import DelayRegion, certify_gain, synthesize_delayed
+
+    a, b = config.system()
+    n, m = b.shape
+    region = DelayRegion(config.region, config.delay_bounds[1], config.h_min)
+    if config.gain:
+        gain = _given_gain(config, m, n)
+    elif config.double_integrator:
+        gain = np.asarray(controller(config.region)[0]).reshape(1, 2)
+    else:
+        gain = synthesize_delayed(region, a, b).gain
+    transform = None
+    if config.transform:
+        if len(config.transform) != (n + m) ** 2:
+            raise InputError(
+                f"transform: with an input delay T is (n + m) square, {(n + m) ** 2} entries "
+                f"(got {len(config.transform)})"
+            )
+        transform = np.array(config.transform).reshape(n + m, n + m)
+    transform, certificate = certify_gain(gain, region, a, b, transform)
+    return a, b, gain, transform, certificate
 
 
 def agent_law(config: ExperimentConfig) -> tuple[AgentLaw, np.ndarray]:
     """Return the law every agent node applies, and T, for ``config`` (no synthesis)."""
+    if config.delayed:
+        raise InputError(
+            "input_delay: only `simulate` models it; the agents apply u_k at t_k, and agents on "
+            "robots measure their delay instead of assuming one"
+        )
     a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
     return AgentLaw(a, b, gain, config.double_integrator), transform

@@ -115,3 +115,19 @@ def comparison_figure(runs: dict, path: str | Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def delay_rate_figure(panels: dict, path: str | Path) -> None:
+    """Certified rate against the delay bound tau_max, a panel per example, a line per gain."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), dpi=120)
+    for ax, (title, curves) in zip(np.atleast_1d(axes), panels.items()):
+        for label, (taus, rates) in curves.items():
+            ax.plot(np.asarray(taus) * 1e3, rates, marker="o", markersize=3, label=label)
+        ax.set_xlabel(r"input delay bound $\tau_{max}$ [ms]")
+        ax.set_ylabel(r"certified rate $\alpha$ [1/s] (0: not certified)")
+        ax.set_title(title)
+        ax.grid(True, linewidth=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -19,6 +19,7 @@ from .topology import random_topologies
 #: Independent random streams of one (seed, run).
 _SCHEDULE_STREAM = 0
 _INITIAL_STATE_STREAM = 1
+_DELAY_STREAM = 2
 
 
 def _rng(seed: int, run: int, stream: int) -> np.random.Generator:
@@ -37,6 +38,8 @@ class Schedule:
     h_ns: np.ndarray            # (steps,) int64
     topology_index: np.ndarray  # (steps,) int64
     weights: np.ndarray         # (topologies, agents, agents)
+    #: (steps,) int64: u_k acts from t_k + delay_ns[k]; None without an input delay
+    delay_ns: np.ndarray | None = None
 
     @property
     def stamps_ns(self) -> np.ndarray:
@@ -60,21 +63,32 @@ def draw_schedule(
     """
     Draw intervals uniform on the nanoseconds of (0, hmax), a topology every switch_every samples.
 
+    With h_min > 0 the intervals are drawn from [h_min, hmax) instead; an input delay is drawn
+    from a stream of its own, so that it leaves the intervals and topologies as they were.
     With topologies from a file, each switch picks one of them uniformly (the paper's Example 1);
     otherwise each switch draws a fresh random topology inside the region (Example 2).
     Pass ``file_topologies`` to reuse an already loaded and validated file.
     """
     rng = _rng(config.seed, run, _SCHEDULE_STREAM)
-    h_ns = rng.integers(1, hmax_ns(config), size=config.steps, dtype=np.int64)
+    h_min_ns = max(1, int(round(config.h_min * NANOSECONDS_PER_SECOND)))
+    h_ns = rng.integers(h_min_ns, hmax_ns(config), size=config.steps, dtype=np.int64)
+    delay_ns = draw_delays(config, run) if config.input_delay else None
     switches = -(-config.steps // config.switch_every)
     segment = np.arange(config.steps) // config.switch_every
     if file_topologies is None:
         file_topologies = config.topologies_from_file()
     if file_topologies is not None:
         choice = rng.integers(0, len(file_topologies), size=switches)
-        return Schedule(h_ns, choice[segment], file_topologies)
+        return Schedule(h_ns, choice[segment], file_topologies, delay_ns)
     weights = random_topologies(rng, switches, config.agents, config.region)
-    return Schedule(h_ns, segment.astype(np.int64), weights)
+    return Schedule(h_ns, segment.astype(np.int64), weights, delay_ns)
+
+
+def draw_delays(config: ExperimentConfig, run: int = 0) -> np.ndarray:
+    """Draw the input delay of every sample, ns: the constant, or uniform on [low, high]."""
+    low, high = (int(round(v * NANOSECONDS_PER_SECOND)) for v in config.delay_bounds)
+    rng = _rng(config.seed, run, _DELAY_STREAM)
+    return rng.integers(low, high + 1, size=config.steps, dtype=np.int64)
 
 
 def initial_state(config: ExperimentConfig, run: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -65,6 +65,7 @@ class SimulationResult:
     velocity: np.ndarray | None = None   # m/s
     #: (runs, steps + 1, agents, dimensions, n), models other than the double integrator
     state: np.ndarray | None = None
+    input_delay: np.ndarray | None = None  # (runs, steps) s, ``simulate_delayed``
 
     @property
     def sample_times(self) -> np.ndarray:
@@ -73,7 +74,8 @@ class SimulationResult:
 
     def trajectories(self) -> dict[str, np.ndarray]:
         arrays = {
-            "h": self.h, "position": self.position, "velocity": self.velocity, "state": self.state,
+            "h": self.h, "input_delay": self.input_delay, "position": self.position,
+            "velocity": self.velocity, "state": self.state,
             "weights": self.weights, "topology_index": self.topology_index,
             "disagreement": self.disagreement, "lyapunov": self.lyapunov,
         }
@@ -95,39 +97,56 @@ def simulate_linear(
 
     Each step takes F(h), G(h) from one batched matrix exponential (``zoh``). The double
     integrator has its own faster path, ``simulate``, which this one reproduces (a test).
+    With an input delay in the config u_k acts from t_k + tau_k (u_(-1) = 0 before), and
+    ``lyapunov`` is V of z = [x; u_(k-1)] in the (n + m) square T of delay.py.
     """
+    from .delay import delayed_step
     from .dynamics import linear_consensus_input, step_linear, zoh
 
     a, b, gain = np.asarray(a, float), np.asarray(b, float), np.atleast_2d(gain)
-    n = a.shape[0]
+    n, m = b.shape
     schedules = draw_runs(config, runs, file_topologies)
     h = seconds(np.stack([s.h_ns for s in schedules]))
+    delayed = config.delayed
+    tau = seconds(np.stack([s.delay_ns for s in schedules])) if delayed else None
     topology_index = np.stack([s.topology_index for s in schedules])
     state = np.stack([initial_model_state(config, n, run) for run in range(runs)])
+    held = np.zeros(state.shape[:-1] + (m,))
 
-    def records(x):
-        return state_disagreement(x), state_lyapunov(x, transform)
+    def records(x, u):
+        v = delayed_lyapunov(x, u, transform) if delayed else state_lyapunov(x, transform)
+        return state_disagreement(x), v
 
     record_d, record_v = np.empty((runs, config.steps + 1)), np.empty((runs, config.steps + 1))
-    record_d[:, 0], record_v[:, 0] = records(state)
+    record_d[:, 0], record_v[:, 0] = records(state, held)
     trajectory = [state] if save_trajectories else None
     in_force = None
     for k in range(config.steps):
         if in_force is None or np.any(topology_index[:, k] != topology_index[:, k - 1]):
             in_force = laplacian(np.stack([s.weights[s.topology_index[k]] for s in schedules]))
-        f, g = zoh(a, b, h[:, k])                                     # (runs, n, n), (runs, n, m)
         u = linear_consensus_input(gain, in_force, state)             # (runs, agents, dims, m)
-        state = step_linear(state, u, f[:, None], g[:, None])
-        record_d[:, k + 1], record_v[:, k + 1] = records(state)
+        if delayed:
+            state = delayed_step(state, held, u, h[:, k], tau[:, k], a, b)
+        else:
+            f, g = zoh(a, b, h[:, k])                                 # (runs, n, n), (runs, n, m)
+            state = step_linear(state, u, f[:, None], g[:, None])
+        held = u
+        record_d[:, k + 1], record_v[:, k + 1] = records(state, held)
         if save_trajectories:
             trajectory.append(state)
-    result = SimulationResult(h, record_d, record_v, topology_index)
+    result = SimulationResult(h, record_d, record_v, topology_index, input_delay=tau)
     if save_trajectories:
         result.weights = np.stack([s.weights for s in schedules])
         result.state = np.stack(trajectory, axis=1)
         result.position = result.state[..., 0]
         result.velocity = result.state[..., 1] if n > 1 else None
     return result
+
+
+def delayed_lyapunov(state, previous_input, transform) -> np.ndarray:
+    """V(z) = |T^-1 (z_i - mean(z))| over agents and axes, z = [x(t_k); u_(k-1)] ((n + m) T)."""
+    z = np.concatenate([state, previous_input], axis=-1)
+    return state_lyapunov(z, transform)
 
 
 def draw_runs(
