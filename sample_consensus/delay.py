@@ -293,12 +293,15 @@ def certify_gain(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A, b=DOUBL
     """
     Return (T, certificate) for K: the given T, else one found by the SDP and checked densely.
 
-    The check does not trust the SDP: it samples (h, tau) far more densely, exact in lambda.
+    Without a delay T is n x n, the paper's certificate. The check does not trust the SDP: it samples (h, tau) far more densely, exact in lambda.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     n, m = b.shape
     if transform is None:
         transform = lyapunov_transform(gain, delay_region, a, b)
+        if transform is not None and not delay_region.delayed:
+            # M Q M^T <= rho^2 Q holds in its x-block, S Q11 S^T <= rho^2 Q11: the paper's T
+            transform = np.linalg.cholesky((transform @ transform.T)[:n, :n])
     if transform is None:
         refused = Certificate(False, math.inf, math.nan, math.nan, math.inf, None, 0.0,
                               delay_region.h_min, 0, delay_region.input_delay,

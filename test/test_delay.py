@@ -103,6 +103,9 @@ def test_a_small_delay_costs_little_rate():
     assert delayed.certified and transform.shape == (3, 3)
     assert delayed.certified_rate <= today.certified_rate * 1.05
     assert delayed.certified_rate >= today.certified_rate * 0.95
+    transform, zero = certify_gain(PRINTED_2, DelayRegion(EXAMPLE_2, 0.0, h_min))
+    assert transform.shape == (2, 2) and zero.certified and zero.input_delay == 0
+    assert zero.certified_rate >= delayed.certified_rate * 0.99
 
 
 def test_a_certified_delay_keeps_v_decreasing_under_adversarial_switching():
