@@ -293,7 +293,8 @@ def certify_gain(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A, b=DOUBL
     """
     Return (T, certificate) for K: the given T, else one found by the SDP and checked densely.
 
-    Without a delay T is n x n, the paper's certificate. The check does not trust the SDP: it samples (h, tau) far more densely, exact in lambda.
+    Without a delay T is n x n, the paper's certificate. The check does not trust the SDP: it
+    samples (h, tau) far more densely, exact in lambda.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     n, m = b.shape
