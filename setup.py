@@ -42,6 +42,7 @@ setup(
             "agent = sample_consensus.agent:main",
             "supervisor = sample_consensus.supervisor:main",
             "recorder = sample_consensus.recorder:main",
+            "plant = sample_consensus.plant:main",
         ],
     },
 )

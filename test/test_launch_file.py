@@ -10,7 +10,7 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 
 from conftest import CONFIG_DIR, REPO
 
-EXECUTABLES = ("agent", "supervisor", "recorder", "sample-consensus")
+EXECUTABLES = ("agent", "supervisor", "recorder", "plant", "sample-consensus")
 
 
 @pytest.mark.parametrize("name", EXECUTABLES)

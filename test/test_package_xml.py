@@ -8,8 +8,8 @@ from conftest import REPO
 
 #: The ROS packages imported: each is its own key.
 ROS_PACKAGES = {"ament_flake8", "ament_index_python", "ament_pep257", "builtin_interfaces",
-                "diagnostic_msgs", "launch", "launch_ros", "rcl_interfaces", "rclpy",
-                "sensor_msgs", "std_msgs"}
+                "diagnostic_msgs", "geometry_msgs", "launch", "launch_ros", "nav_msgs",
+                "rcl_interfaces", "rclpy", "rosgraph_msgs", "sensor_msgs", "std_msgs"}
 #: The rosdep key of each import (None: no key exists; see the comment in package.xml).
 ROSDEP_KEYS = {
     **{name: name for name in ROS_PACKAGES},

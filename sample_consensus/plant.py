@@ -1,0 +1,133 @@
+"""
+PlantNode: a simulated robot standing in for hardware or Gazebo, on the standard topics.
+
+It integrates its dynamics (robots.py) at ``rate`` Hz on the node's clock (ROS time under
+``use_sim_time``), takes commands after ``latency`` seconds, and publishes nav_msgs/Odometry on
+``odom`` at ``odom_rate`` Hz: the pose in ``frame`` (REP 105: ``map``), the twist in
+``child_frame`` (``base_link``), with optional Gaussian noise. ``drive``: ``double_integrator``
+(``command: accel`` takes geometry_msgs/AccelStamped on ``cmd_accel``; ``twist`` TwistStamped and
+``twist_plain`` Twist on ``cmd_vel``) or ``unicycle`` (``twist`` or ``twist_plain``: linear.x and
+angular.z). QoS: odometry reliable, depth 10, so any reader matches; commands are read best
+effort, depth 1, the newest one wins, from a reliable or best-effort writer alike.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from geometry_msgs.msg import AccelStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+
+from . import protocol
+from .errors import InputError
+from .robots import CommandDelay, Limits, PointRobot, UnicycleRobot, orientation_of
+from .spin import node_arguments, node_main
+
+COMMANDS = {"accel": ("cmd_accel", AccelStamped), "twist": ("cmd_vel", TwistStamped),
+            "twist_plain": ("cmd_vel", Twist)}
+
+
+class PlantNode(Node):
+    def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "plant"):
+        super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
+
+        def number(name, default, minimum=0.0):
+            return protocol.declare_checked(self, name, default, float, minimum=minimum)
+
+        self.drive = protocol.declare_checked(self, "drive", "double_integrator", str)
+        self.command = protocol.declare_checked(self, "command", "accel", str)
+        if self.drive not in ("double_integrator", "unicycle"):
+            raise InputError(f"drive: double_integrator or unicycle (got {self.drive!r})")
+        allowed = ("twist", "twist_plain") if self.drive == "unicycle" else tuple(COMMANDS)
+        if self.command not in allowed:
+            raise InputError(f"command: {self.drive} takes {', '.join(allowed)} "
+                             f"(got {self.command!r})")
+        rate, odom_rate = number("rate", 200.0, 1e-3), number("odom_rate", 50.0, 1e-3)
+        self.latency_ns = int(number("latency", 0.0) * 1e9)
+        self.noise = (number("position_noise", 0.0), number("velocity_noise", 0.0))
+        self.rng = np.random.default_rng(protocol.declare_checked(self, "noise_seed", 0, int))
+        self.frame = protocol.declare_checked(self, "frame", "map", str)
+        self.child_frame = protocol.declare_checked(self, "child_frame", "base_link", str)
+        limits = Limits(*(number(name, 0.0) or math.inf
+                          for name in ("max_speed", "max_acceleration", "max_yaw_rate")))
+        start = self.declare_parameter(
+            "initial_pose", [0.0, 0.0, 0.0], ParameterDescriptor(dynamic_typing=True)).value
+        if not (isinstance(start, (list, tuple)) and len(start) == 3
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in start)):
+            raise InputError(f"initial_pose: [x, y, yaw] in m and rad (got {start!r})")
+        if self.drive == "unicycle":
+            self.robot = UnicycleRobot(*start, limits)
+        else:
+            self.robot = PointRobot([start[0], start[1], 0.0], [0.0, 0.0, 0.0], limits)
+        self.commands = CommandDelay(self.latency_ns, None)
+        topic, msg_type = COMMANDS[self.command]
+        newest = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability)
+        self.create_subscription(msg_type, topic, self._on_command, newest)
+        self.odom_publisher = self.create_publisher(Odometry, "odom", 10)
+        self.last_ns = self.get_clock().now().nanoseconds
+        self.create_timer(1.0 / rate, self._integrate)
+        self.create_timer(1.0 / odom_rate, self._publish_odometry)
+
+    def _on_command(self, msg) -> None:
+        self.commands.send(self.get_clock().now().nanoseconds, msg)
+
+    def _integrate(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        dt, self.last_ns = (now - self.last_ns) * 1e-9, now
+        msg = self.commands.at(now)
+        if dt <= 0:
+            return
+        twist = getattr(msg, "twist", msg)
+        if self.drive == "unicycle":
+            speed, rate = (twist.linear.x, twist.angular.z) if msg is not None else (0.0, 0.0)
+            self.robot.step(dt, speed, rate)
+        elif msg is None:
+            self.robot.step(dt, acceleration=np.zeros(3))
+        elif self.command == "accel":
+            a = msg.accel.linear
+            self.robot.step(dt, acceleration=[a.x, a.y, a.z])
+        else:
+            self.robot.step(dt, velocity=[twist.linear.x, twist.linear.y, twist.linear.z])
+
+    def _publish_odometry(self) -> None:
+        msg = Odometry()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id, msg.child_frame_id = self.frame, self.child_frame
+        if self.drive == "unicycle":
+            position, yaw = [self.robot.x, self.robot.y, 0.0], self.robot.yaw
+            linear, msg.twist.twist.angular.z = [self.robot.speed, 0.0, 0.0], self.robot.yaw_rate
+        else:
+            position, yaw, linear = list(self.robot.position), 0.0, list(self.robot.velocity)
+        planar = self.drive == "unicycle"   # no noise across the wheels or off the plane
+        position = np.asarray(position) + self.rng.normal(0.0, self.noise[0], 3) * (
+            [1, 1, 0] if planar else 1)
+        linear = np.asarray(linear) + self.rng.normal(0.0, self.noise[1], 3) * (
+            [1, 0, 0] if planar else 1)
+        p, v = msg.pose.pose.position, msg.twist.twist.linear
+        p.x, p.y, p.z = (float(c) for c in position)
+        v.x, v.y, v.z = (float(c) for c in linear)
+        o = msg.pose.pose.orientation
+        o.x, o.y, o.z, o.w = orientation_of(yaw)
+        self.odom_publisher.publish(msg)
+
+
+def main(argv=None) -> int:
+    """Run `plant --ros-args -p drive:=unicycle -p command:=twist -r __ns:=/robot_0`."""
+    argv = sys.argv if argv is None else argv
+    node_arguments("plant", "sample_consensus plant: a simulated robot (odom out, commands in)",
+                   argv)
+
+    def build(context):
+        node = PlantNode(context=context)
+        return [node], lambda: False, lambda: 0
+
+    return node_main("plant", argv, build)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
