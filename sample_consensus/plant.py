@@ -95,8 +95,9 @@ class PlantNode(Node):
             self.robot.step(dt, velocity=[twist.linear.x, twist.linear.y, twist.linear.z])
 
     def _publish_odometry(self) -> None:
+        self._integrate()   # up to now: the odometry is the state at its stamp, however late
         msg = Odometry()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.last_ns, 1_000_000_000)
         msg.header.frame_id, msg.child_frame_id = self.frame, self.child_frame
         if self.drive == "unicycle":
             position, yaw = [self.robot.x, self.robot.y, 0.0], self.robot.yaw

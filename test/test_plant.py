@@ -47,22 +47,29 @@ def _drive(context, parameters, command_type, topic, command, seconds, clock=Non
 
 
 def _stamp(msg):
+    """Seconds of the stamp (about 1e-7 s off for a wall stamp; see _elapsed)."""
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def _elapsed(first, last):
+    """Seconds between two stamps, in integer ns first: exact."""
+    a, b = first.header.stamp, last.header.stamp
+    return ((b.sec - a.sec) * 1_000_000_000 + b.nanosec - a.nanosec) * 1e-9
+
+
 def test_an_acceleration_commanded_robot_gains_a_dt_in_velocity(context):
-    """Between two odometry messages dv = a dt, within the 5 ms integration step (rate 200)."""
+    """Between two odometry messages dv = a dt: the odometry is the exact state at its stamp."""
     command = AccelStamped()
     command.accel.linear.x, command.accel.linear.y = 0.5, -0.2
     odometry = _drive(context, {"drive": "double_integrator", "command": "accel"},
                       AccelStamped, "cmd_accel", command, 1.5)
     moving = [m for m in odometry if m.twist.twist.linear.x > 0]
     first, last = moving[0], moving[-1]
-    dt = _stamp(last) - _stamp(first)
+    dt = _elapsed(first, last)
     assert dt > 0.5
     for axis, a in (("x", 0.5), ("y", -0.2)):
         dv = getattr(last.twist.twist.linear, axis) - getattr(first.twist.twist.linear, axis)
-        assert abs(dv - a * dt) <= abs(a) * 0.011
+        assert abs(dv - a * dt) <= 1e-9
     assert (first.header.frame_id, first.child_frame_id) == ("map", "base_link")
 
 
@@ -88,7 +95,7 @@ def _quaternion(msg):
 
 
 def test_under_sim_time_the_robot_follows_the_clock(context):
-    """/clock runs 10x faster than the wall: odometry stamps and motion follow it, not the wall."""
+    """/clock runs 10x the wall: the odometry's stamps and motion follow it, not the wall."""
     clock_node = rclpy.create_node("test_clock", context=context)
     clock_publisher = clock_node.create_publisher(Clock, "/clock", 10)
     sim = {"ns": 1_000_000_000}
@@ -107,7 +114,9 @@ def test_under_sim_time_the_robot_follows_the_clock(context):
     finally:
         clock_node.destroy_node()
     stamps = [_stamp(m) for m in odometry]
-    assert stamps[-1] - stamps[0] > 2.0            # several sim seconds within one wall second
+    end = sim["ns"] * 1e-9
+    assert 1.0 <= stamps[0] and stamps[-1] <= end     # sim instants, not wall ones (~1.7e9 s)
+    assert stamps[-1] - stamps[0] > 0.5 * (end - 1.0)
     moving = [m for m in odometry if m.twist.twist.linear.x > 0]
     dt = _stamp(moving[-1]) - _stamp(moving[0])
     dv = moving[-1].twist.twist.linear.x - moving[0].twist.twist.linear.x
