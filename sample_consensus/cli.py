@@ -211,11 +211,12 @@ def cmd_certify(args) -> int:
             transform = _transform(args, n)
     payload = {"K": gain, "A": a, "B": b}
     if args.max_input_delay:
-        if delay_region.delayed or transform is not None or args.plot:
+        if args.input_delay is not None or args.transform is not None or args.plot:
             raise InputError("--max-input-delay: searches the delay bound and T; drop "
                              "--input-delay, --transform and --plot")
+        h_min = args.h_min if not args.config else (delay_region.h_min or None)
         payload["max_input_delay"], transform, certificate = largest_input_delay(
-            gain, region, args.h_min, a, b)
+            gain, region, h_min, a, b)
         if certificate is None:
             payload.update(certified=False, reason="not certified for any input delay tried")
             _print(payload, args.json)

@@ -249,3 +249,20 @@ def test_simulate_with_a_delay_checks_v_of_the_augmented_state(tmp_path, capsys)
     assert summary["lyapunov_decreased_every_sample"] and summary["rate_bound_held"]
     config = from_mapping({**summary["config"], "transform": [], "gain": []})
     assert delayed_controller(config)[4].certified
+
+
+def test_max_input_delay_of_a_config_is_certified_by_certify_at_that_delay(tmp_path, capsys):
+    """The single integrator x' = u: the bound --max-input-delay finds, certify confirms."""
+    path = tmp_path / "single.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    agents: 3\n    dimensions: 1\n    hmax: 1.0\n"
+                    "    lambda_min: 1.0\n    lambda_max: 3.0\n    switch_every: 1\n"
+                    "    steps: 5\n    seed: 0\n    h_min: 0.4\n    model: single_integrator\n"
+                    "    gain: [0.3]\n    transform: [1.0]\n")
+    assert main(["certify", "--config", str(path), "--max-input-delay", "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    bound = found["max_input_delay"]
+    assert 0 < bound <= 0.4 and found["h_min"] == 0.4 and found["certified"]
+    flags = ["--gain", "0.3", "--model", "single_integrator", "--hmax", "1", "--lambda-min", "1",
+             "--lambda-max", "3", "--h-min", "0.4", "--json"]
+    assert main(["certify", *flags, "--input-delay", str(bound)]) == 0
+    assert json.loads(capsys.readouterr().out)["certified"]
