@@ -170,7 +170,8 @@ def _input_delay(value: Any) -> tuple:
     """Check a number, or [low, high] drawn uniformly per sample; () or [] for none."""
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         value = [value]
-    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) > 2:
+    # any sequence: a ROS parameter file's double array may arrive as an array.array
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__") or len(value) > 2:
         raise InputError(
             f"input_delay: must be a number of seconds or [low, high] (got {brief(value)})"
         )
