@@ -326,9 +326,8 @@ def largest_input_delay(gain, region: Region, h_min: float | None = None,
             return None
         return certify_gain(gain, DelayRegion(region, tau, bound_h), a, b)
 
-    low, high, best = 0.0, region.hmax if h_min is None else h_min, None
-    if h_min is None:
-        high = region.hmax * (1 - 1e-9)
+    # h_min < hmax, so the largest delay bound tried is just below hmax, or h_min itself
+    low, high, best = 0.0, region.hmax * (1 - 1e-9) if h_min is None else h_min, None
     top = attempt(high)
     if top is not None and top[1].certified:
         return high, *top
