@@ -5,7 +5,7 @@ For the paper's two examples: the largest delay bound tau_max certified for the 
 (as printed, and Algorithm 1's unrounded ones), for the gain `synthesize` finds without delay and
 for one synthesised for a delay, with h_min = tau_max and with h_min = hmax / 2, and the
 certified rates at tau_max / 2; then the rate against tau_max (docs/figures/delay_rate.png).
-Takes about 20 minutes on 2 cores (every point is a bisection over SDPs).
+Takes 20 to 30 minutes on 2 cores (every point is a bisection over SDPs).
 """
 
 import sys
