@@ -242,7 +242,13 @@ def test_killed_agent_aborts_the_run_within_the_timeout(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         assert summary["outcome"] == "aborted" and summary["lost_agents"] == [2]
         (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
-        assert lost["waited_s"] < 2.0 + 0.5      # detected within agent_timeout (plus a tick)
+        # Within agent_timeout, plus a tick and a heartbeat; and plus the time the supervisor heard
+        # nobody, which it reports: the kill can stall every healthy writer for about 1 s (Fast
+        # DDS shared memory), and a silence of everyone is judged the supervisor's own deafness,
+        # after which every agent, the dead one too, gets a fresh timeout (seen in CI: 2.548 s).
+        deaf = sum(e["seconds"] for e in summary["events"]
+                   if e["event"] == "deaf" and e["sample"] == lost["sample"])
+        assert lost["waited_s"] < 2.0 + deaf + 0.5
         assert time.monotonic() - killed_at < 30
         assert processes_mentioning(str(tmp_path)) == []
     finally:

@@ -382,6 +382,8 @@ def test_a_supervisor_that_reads_nothing_for_a_while_loses_only_the_dead_agent(s
     assert record.ended["outcome"] == "finished", record.ended["reason"]
     assert record.ended["lost_agents"] == [victim]
     assert_inputs_match_reference(config, record, alive=[i for i in range(6) if i != victim])
+    deaf = [e["seconds"] for e in record.ended["events"] if e["event"] == "deaf"]
+    assert deaf and max(deaf) > 1.0         # reading nothing from 1.0 s to 2.5 s, reported
 
 
 @pytest.mark.parametrize("seed", range(6))
