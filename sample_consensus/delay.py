@@ -61,21 +61,26 @@ class DelayRegion:
         return self.input_delay > 0
 
 
-def delayed_closed_loop(hs, taus, lams, gain, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B):
+def _grid_matrices(hs, taus, a, b):
     """
-    M(h, tau, lambda) on the grid hs x taus x lams (1-D each): (H, U, L, n + m, n + m).
+    Phi(h) (H, n, n) and the input matrices of u_(k-1) and u_k on hs x taus, (H, U, n, m) each.
 
     From H + U matrix exponentials, not H x U: Phi(h - tau) Gamma(tau) = Phi(h) Gamma_-(tau), with
     Gamma_-(tau) = int_0^tau e^{-A r} dr B the ZOH input matrix of (-A, B).
     """
+    phi, gamma_h = zoh(a, b, hs)
+    _, gamma_back = zoh(-a, b, taus)
+    held = phi[:, None] @ gamma_back[None]             # acts with u_(k-1)
+    return phi, held, gamma_h[:, None] - held          # Gamma(h - tau): acts with u_k
+
+
+def delayed_closed_loop(hs, taus, lams, gain, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B):
+    """M(h, tau, lambda) on the grid hs x taus x lams (1-D each): (H, U, L, n + m, n + m)."""
     hs, taus, lams = (np.atleast_1d(np.asarray(v, float)) for v in (hs, taus, lams))
     a, b = np.asarray(a, float), np.asarray(b, float)
     gain = np.atleast_2d(np.asarray(gain, float))
     n, m = b.shape
-    phi, gamma_h = zoh(a, b, hs)
-    _, gamma_back = zoh(-a, b, taus)
-    held = phi[:, None] @ gamma_back[None]             # (H, U, n, m): acts with u_(k-1)
-    gamma_rest = gamma_h[:, None] - held               # Gamma(h - tau): acts with u_k
+    phi, held, gamma_rest = _grid_matrices(hs, taus, a, b)
     lam_k = lams[:, None, None] * gain                 # (L, m, n)
     closed = np.zeros((hs.size, taus.size, lams.size, n + m, n + m))
     closed[..., :n, :n] = phi[:, None, None] - gamma_rest[:, :, None] @ lam_k
@@ -255,15 +260,12 @@ def _synthesis_program(delay_region, a, b, solver) -> _RateProgram:
     y = cp.Variable((m, n))
     region = delay_region.region
     hs, taus = _sdp_axes(delay_region)
-    phi, gamma_h = zoh(a, b, hs)
-    _, gamma_back = zoh(-a, b, taus)
+    phi, held, rest = _grid_matrices(hs, taus, a, b)
     q = cp.bmat([[q1, np.zeros((n, m))], [np.zeros((m, n)), q2]])
     blocks = []
     for i, j, lam in ((i, j, lam) for i in range(hs.size) for j in range(taus.size)
                       for lam in (region.lambda_min, region.lambda_max)):
-        held = phi[i] @ gamma_back[j]
-        rest = gamma_h[i] - held
-        blocks.append((i, cp.bmat([[phi[i] @ q1 - lam * rest @ y, held @ q2],
+        blocks.append((i, cp.bmat([[phi[i] @ q1 - lam * rest[i, j] @ y, held[i, j] @ q2],
                                    [-lam * y, np.zeros((m, m))]])))
 
     def gain():
