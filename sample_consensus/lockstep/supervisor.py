@@ -104,7 +104,6 @@ class SupervisorMachine:
         self.clock = AwakeClock(now)
         self.last_heard = np.zeros(n)  # awake time of each agent's last message
         self._deaf = False                                   # no agent heard for a whole timeout
-        self._deaf_since = 0.0                               # awake time of the last agent heard
         self._started_wall: float | None = None
         self._published_wall = now
         self._published_awake = 0.0
@@ -278,10 +277,11 @@ class SupervisorMachine:
         The rest of what was sent meanwhile is still queued, so every agent gets a fresh timeout.
         """
         if self._deaf:
-            # reported: a loss is judged only after it, so it delays the detection of a dead agent
+            # reported: a loss is judged only after it, so it delays the detection of a dead agent;
+            # nobody was heard meanwhile, so it began at the last agent heard
             self._deaf = False
-            self.events.append({"sample": self.k, "event": "deaf",
-                                "seconds": round(self.clock.awake - self._deaf_since, 3),
+            deaf = self.clock.awake - self.last_heard[self.active].max()
+            self.events.append({"sample": self.k, "event": "deaf", "seconds": round(deaf, 3),
                                 "at": self.clock.last_tick})
             self.last_heard[self.active] = self.clock.awake
         self.last_heard[index] = self.clock.awake
@@ -382,8 +382,6 @@ class SupervisorMachine:
         awake = self.clock.awake
         waited = awake - self._published_awake
         if awake - self.last_heard[self.active].max() > DEAF_AFTER:
-            if not self._deaf:
-                self._deaf_since = self.last_heard[self.active].max()
             self._deaf = True  # hearing nobody is the judge's own deafness, not everyone's silence
             if waited > STALL_TIMEOUTS * self.agent_timeout:
                 return self._abort(now, f"sample {k} stalled: no agent heard for {waited:.1f} s")
