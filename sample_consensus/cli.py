@@ -179,7 +179,7 @@ def cmd_certify(args) -> int:
     from .delay import certify_gain, largest_input_delay
 
     if args.config:
-        region, delay_region, a, b, gain, transform = _controller_of_config(args)
+        region, delay_region, a, b, gain, transform, certificate = _controller_of_config(args)
     else:
         missing = [
             flag
@@ -197,6 +197,7 @@ def cmd_certify(args) -> int:
         delay_region = _delay_region(args, region)
         a, b = _system(args)
         n, m = b.shape
+        certificate = None
         gain = np.array(args.gain, dtype=float)
         if not np.all(np.isfinite(gain)) or gain.size != m * n:
             raise InputError(
@@ -224,7 +225,8 @@ def cmd_certify(args) -> int:
     elif delay_region.delayed:
         if args.plot:
             raise InputError("--plot: the heatmap is of the system without delay")
-        transform, certificate = certify_gain(gain, delay_region, a, b, transform)
+        if certificate is None:   # a config's controller comes with its certificate
+            transform, certificate = certify_gain(gain, delay_region, a, b, transform)
     else:
         certificate = certify(gain, transform, region, a, b, h_min=delay_region.h_min)
     payload.update(T=transform, **certificate.as_dict())
@@ -250,7 +252,12 @@ def _delay_region(args, region):
 
 
 def _controller_of_config(args):
-    """(region, delay region, A, B, K, T) of --config, which stands alone: no flags of its own."""
+    """
+    Return (region, delay region, A, B, K, T, certificate) of --config.
+
+    The file stands alone: no flags of its own. The certificate comes only with a delay (the
+    SDP that finds T checks it); None otherwise.
+    """
     from .config import load_config
     from .controller import resolve_controller
     from .delay import DelayRegion
@@ -276,14 +283,14 @@ def _controller_of_config(args):
             f"{', '.join(given) or '--model'}"
         )
     config = load_config(args.config)
-    delay_region = DelayRegion(config.region, config.delay_bounds[1], config.h_min)
+    certificate = None
     if config.delayed:
         from .controller import delayed_controller
 
-        a, b, gain, transform, _ = delayed_controller(config)
+        a, b, gain, transform, certificate = delayed_controller(config)
     else:
         a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
-    return config.region, delay_region, a, b, gain, transform
+    return config.region, DelayRegion.of(config), a, b, gain, transform, certificate
 
 
 def _proof(gain, transform, region) -> dict:

@@ -69,7 +69,7 @@ def delayed_controller(config: ExperimentConfig):
 
     a, b = config.system()
     n, m = b.shape
-    region = DelayRegion(config.region, config.delay_bounds[1], config.h_min)
+    region = DelayRegion.of(config)
     if config.gain:
         gain = _given_gain(config, m, n)
     elif config.double_integrator:

@@ -60,6 +60,11 @@ class DelayRegion:
     def delayed(self) -> bool:
         return self.input_delay > 0
 
+    @classmethod
+    def of(cls, config) -> "DelayRegion":
+        """Return the region of an ExperimentConfig: its delay bound and h_min."""
+        return cls(config.region, config.delay_bounds[1], config.h_min)
+
 
 def _grid_matrices(hs, taus, a, b):
     """

@@ -65,7 +65,7 @@ class SimulationResult:
     velocity: np.ndarray | None = None   # m/s
     #: (runs, steps + 1, agents, dimensions, n), models other than the double integrator
     state: np.ndarray | None = None
-    input_delay: np.ndarray | None = None  # (runs, steps) s, ``simulate_delayed``
+    input_delay: np.ndarray | None = None  # (runs, steps) s, with an input delay
 
     @property
     def sample_times(self) -> np.ndarray:
