@@ -18,6 +18,9 @@ topic (absolute)           type                               QoS               
                            (other models: state_layout.py)
 /consensus/agent_status    diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
 /consensus/run_status      diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
+/consensus/timing          diagnostic_msgs/DiagnosticStatus   reliable, volatile, 64     agents on
+                           name agent_<i>, values sample,                                robots
+                           sampled_ns, command_ns (ROS time)
 =========================  =================================  =========================  ==========
 
 Why these QoS: every sample, state and topology must arrive (a lost one would stall the lockstep
@@ -51,6 +54,7 @@ from .lockstep import (
     RUN_STATUS_TOPIC,
     SAMPLE_TOPIC,
     STATES_TOPIC,  # noqa: F401
+    TIMING_TOPIC,
     TOPOLOGY_TOPIC,
     UNNAMED_NODE,
     Level,
@@ -97,6 +101,7 @@ def system_topics():
         (STATES_TOPIC, JointState, STREAM_QOS, STREAM_READER_QOS),
         (AGENT_STATUS_TOPIC, DiagnosticStatus, LATCHED_QOS, LATCHED_READER_QOS),
         (RUN_STATUS_TOPIC, DiagnosticStatus, LATCHED_QOS, LATCHED_READER_QOS),
+        (TIMING_TOPIC, DiagnosticStatus, STREAM_QOS, STREAM_READER_QOS),
     ]
 
 
@@ -331,6 +336,29 @@ def decode_run_status(msg: DiagnosticStatus) -> RunStatus:
     analysis directly.
     """
     return RunStatus.decode(msg.message, status_values(msg))
+
+
+def timing_message(agent_id: int, k: int, sampled_ns: int, command_ns: int | None,
+                   node: str = "") -> DiagnosticStatus:
+    """When agent ``agent_id`` sampled k and sent its command (None: it sent none)."""
+    values = {"sample": k, "sampled_ns": sampled_ns}
+    if command_ns is not None:
+        values["command_ns"] = command_ns
+    return status_message(agent_name(agent_id), "timing", node=node, **values)
+
+
+def decode_timing(msg: DiagnosticStatus, agents: int) -> tuple[int, int, int, int | None]:
+    """Return (agent, k, sampled ns, command ns or None), or raise InputError naming why not."""
+    index = agent_index(msg.name, agents)
+    values = status_values(msg)
+    try:
+        k, sampled = int(values["sample"]), int(values["sampled_ns"])
+        command = int(values["command_ns"]) if "command_ns" in values else None
+    except (KeyError, ValueError) as error:
+        raise InputError(f"timing of {msg.name[:40]!r}: {type(error).__name__}") from None
+    if index is None or msg.message != "timing" or not 0 <= k < 2 ** 63:
+        raise InputError(f"timing of {msg.name[:40]!r}: not an agent's timing")
+    return index, k, sampled, command
 
 
 def publishers_by_topic(node: Node, topics) -> dict[str, list[str]]:

@@ -82,6 +82,8 @@ class SupervisorNode(Node):
             self._on_agent_status,
             protocol.LATCHED_READER_QOS,
         )
+        self.timing_subscription = self.create_subscription(
+            DiagnosticStatus, protocol.TIMING_TOPIC, self._on_timing, protocol.STREAM_READER_QOS)
         self._apply(self.machine.start())
         self.timer = self.create_timer(0.005 if paced else 0.02, self._tick)
         self.heartbeat = self.create_timer(RUN_STATUS_PERIOD, self._heartbeat)
@@ -148,6 +150,7 @@ class SupervisorNode(Node):
                 self.sample_publisher.get_subscription_count(),
                 self.topology_publisher.get_subscription_count(),
                 self.state_subscription.get_publisher_count(),
+                clock_ns=self.get_clock().now().nanoseconds,
             )
         )
         if self.machine.phase == Phase.RUNNING:
@@ -171,6 +174,14 @@ class SupervisorNode(Node):
                     node=msg.hardware_id,
                 )
             )
+
+    def _on_timing(self, msg: DiagnosticStatus) -> None:
+        try:
+            timing = protocol.decode_timing(msg, self.machine.config.agents)
+        except InputError as error:
+            self._apply(self.machine.on_malformed_state(str(error), "malformed timing"))
+            return
+        self._apply(self.machine.on_timing(*timing))
 
     def _on_state(self, data: bytes) -> None:
         try:

@@ -54,6 +54,8 @@ TOPOLOGY_TOPIC = "/consensus/topology"
 STATES_TOPIC = "/consensus/states"
 AGENT_STATUS_TOPIC = "/consensus/agent_status"
 RUN_STATUS_TOPIC = "/consensus/run_status"
+#: Agents on robots: when each sampled and sent its command (timing.py).
+TIMING_TOPIC = "/consensus/timing"
 
 #: What the ROS graph calls a node whose name discovery has not brought yet.
 UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
@@ -122,6 +124,8 @@ class RunStatus:
     reason: str = ""
     #: drawn by the supervisor at its start: a latched status of another run is told apart by it
     run_id: str = ""
+    #: t_0 on the supervisor's clock (ROS time, ns), once running: robots are timed against it
+    origin_ns: int | None = None
 
     def values(self) -> dict[str, str]:
         values = {
@@ -138,6 +142,8 @@ class RunStatus:
             values["reason"] = self.reason
         if self.run_id:
             values["run_id"] = self.run_id
+        if self.origin_ns is not None:
+            values["origin_ns"] = str(self.origin_ns)
         return values
 
     @classmethod
@@ -157,6 +163,7 @@ class RunStatus:
                 None if topologies is None else json.loads(topologies),
                 values.get("reason", ""),
                 values.get("run_id", "")[:64],
+                int(values["origin_ns"]) if "origin_ns" in values else None,
             )
         except (KeyError, ValueError, TypeError) as error:
             raise InputError(

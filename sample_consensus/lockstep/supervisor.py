@@ -26,6 +26,7 @@ from ..errors import InputError
 from ..schedule import draw_schedule
 from ..simulate import SimulationResult, state_disagreement, state_lyapunov
 from ..state_layout import StateLayout
+from ..timing import MAX_RECORDS, timing_summary
 from ..topology import nonzero_spectrum, random_topologies, validate_topology
 from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, RUN_STATUS_TOPIC,
                SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock,
@@ -105,6 +106,8 @@ class SupervisorMachine:
         self.last_heard = np.zeros(n)  # awake time of each agent's last message
         self._deaf = False                                   # no agent heard for a whole timeout
         self._started_wall: float | None = None
+        self.origin_ns: int | None = None                  # t_0 on the node's clock (ROS time)
+        self.timing: list[tuple] = []                        # (agent, k, sampled ns, command ns)
         self._published_wall = now
         self._published_awake = 0.0
         self._last_progress = -np.inf
@@ -127,6 +130,7 @@ class SupervisorMachine:
                 topologies,
                 reason,
                 self.run_id,
+                self.origin_ns,
             ),
             level,
         )
@@ -142,13 +146,18 @@ class SupervisorMachine:
     # --- events -----------------------------------------------------------------------------
 
     def on_tick(self, now: float, sample_readers: int = 0, topology_readers: int = 0,
-                state_writers: int = 0) -> list:
-        """Run the periodic check; while waiting, with the match counts of our endpoints."""
+                state_writers: int = 0, clock_ns: int | None = None) -> list:
+        """
+        Run the periodic check; while waiting, with the match counts of our endpoints.
+
+        ``clock_ns`` is the node's clock (ROS time) now: at the start it becomes the run's origin,
+        the instant of t_0 against which robots' sampling and commands are timed.
+        """
         self.clock.tick(now)
         if self.phase == Phase.WAITING:
             expected = {agent_name(i) for i in range(self.config.agents)}
             if self._everyone_matched(expected, sample_readers, topology_readers, state_writers):
-                return self._start(now)
+                return self._start(now, clock_ns)
             if self.clock.awake > self.start_timeout:
                 missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
                 silent = [name for name in missing if name not in self.heard_names]
@@ -233,8 +242,14 @@ class SupervisorMachine:
         self.events.append({"sample": self.k, "event": what[0], "detail": text})
         return [Log("error", text)]
 
-    def on_malformed_state(self, detail: str) -> list:
-        return self._drop("malformed state", detail) if self.phase == Phase.RUNNING else []
+    def on_timing(self, index: int, k: int, sampled_ns: int, command_ns: int | None) -> list:
+        """Keep when an agent on a robot sampled k and sent its command (the node's clock)."""
+        if len(self.timing) < MAX_RECORDS and 0 <= index < self.config.agents:
+            self.timing.append((index, k, sampled_ns, command_ns))
+        return []
+
+    def on_malformed_state(self, detail: str, cause: str = "malformed state") -> list:
+        return self._drop(cause, detail) if self.phase == Phase.RUNNING else []
 
     def on_state(self, index: int, stamp_ns: int, values: list, now: float) -> list:
         if self.phase != Phase.RUNNING:
@@ -309,8 +324,8 @@ class SupervisorMachine:
             and state_writers >= len(expected)
         )
 
-    def _start(self, now: float) -> list:
-        self._started_wall = now
+    def _start(self, now: float, clock_ns: int | None = None) -> list:
+        self._started_wall, self.origin_ns = now, clock_ns
         self.phase = Phase.RUNNING
         return [
             Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
@@ -356,13 +371,20 @@ class SupervisorMachine:
         k = self.k
         if k < 0 or not self._complete(k) or len(self.disagreement) <= k:
             return []
-        if (
-            self.paced
-            and now - self._published_wall
-            < float(seconds(self.schedule.h_ns[k])) * self.time_scale
-        ):
+        if self.paced and now < self._due(k + 1):
             return []
         return self._publish_sample(k + 1, now)
+
+    def _due(self, k: int) -> float:
+        """
+        When paced, sample k is due at t_k times the time scale after the start.
+
+        On the schedule, not h_k after the previous one: late publishing does not accumulate (a
+        robot's sampling instants stay t_k), and a late sample's successor is not sent sooner than
+        h_min after it.
+        """
+        scheduled = self._started_wall + float(seconds(self.stamps_ns[k])) * self.time_scale
+        return max(scheduled, self._published_wall + self.config.h_min * self.time_scale)
 
     # --- losing an agent --------------------------------------------------------------------
 
@@ -579,6 +601,9 @@ class SupervisorMachine:
             "dropped_messages": dict(self.dropped),
             "agent_drops": dict(self.agent_reports),
             "paced": self.paced,
+            **({"timing": timing_summary(self.timing, self.origin_ns, self.stamps_ns,
+                                         self.time_scale)}
+               if self.timing and self.origin_ns is not None else {}),
             "version": __version__,
             "agent_nodes": {agent_name(i): node for i, node in sorted(self.agent_nodes.items())},
         }
