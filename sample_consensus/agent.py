@@ -22,8 +22,9 @@ from . import protocol
 from .config import parse_agent_ids
 from .errors import InputError
 from .lockstep import (AGENT_START_TIMEOUT, RUN_STATUS_PERIOD, RUNNING, SUPERVISOR_TIMEOUT, Drop,
-                       Level, Phase, PublishState, Report)
+                       HoldInput, Level, Phase, PublishState, Report)
 from .lockstep.agent import SUPERVISOR_TOPICS, HostMachine
+from .robot_io import RobotIO
 from .spin import node_arguments, node_main
 
 
@@ -47,12 +48,13 @@ class AgentNode(Node):
     """
 
     def __init__(
-        self, agent_id: int, *, context=None, parameter_overrides=(), shared: bool = False
+        self, agent_id: int, *, context=None, parameter_overrides=(), shared: bool = False,
+        namespace: str | None = None,
     ):
         overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
         name = protocol.agent_name(agent_id)
         super().__init__(name, context=context, parameter_overrides=overrides,
-                         cli_args=own_name(name) if shared else None)
+                         cli_args=own_name(name) if shared else None, namespace=namespace)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
@@ -66,6 +68,7 @@ class AgentNode(Node):
             supervisor_timeout=protocol.declare_checked(
                 self, "supervisor_timeout", SUPERVISOR_TIMEOUT, float, minimum=0.0
             ),
+            external=_plant(protocol.declare_checked(self, "plant", "internal", str)),
         )
         self.machine = None                              # set by the host that feeds this agent
         self.log_limiter = protocol.LogLimiter()
@@ -75,6 +78,12 @@ class AgentNode(Node):
         self.status_publisher = self.create_publisher(
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
         )
+        self.robot = None
+        if self.options["external"]:
+            if not self.config.double_integrator:
+                raise InputError(f"plant external: robots follow the double integrator, not the "
+                                 f"{self.config.model} model")
+            self.robot = RobotIO(self, self.config.dimensions)
 
     @property
     def finished(self) -> bool:
@@ -88,8 +97,14 @@ class AgentNode(Node):
     def dropped(self) -> dict[str, int]:
         return self.machine.dropped
 
+    def apply_all(self, actions) -> None:
+        for action in actions:
+            self.apply(action)
+
     def apply(self, action) -> None:
-        if isinstance(action, PublishState):
+        if isinstance(action, HoldInput) and self.robot is not None:
+            self.robot.hold(action, self.machine.state)
+        elif isinstance(action, PublishState):
             self.state_publisher.publish(
                 protocol.state_message(
                     self.agent_id,
@@ -114,6 +129,20 @@ class AgentNode(Node):
             )
             if action.report:
                 self.apply(self.machine.report(RUNNING, Level.WARN))
+
+    def destroy_node(self):
+        if self.robot is not None:   # the last word to the robot: stand still
+            self.robot.link.stop()
+            self.robot.send()
+        return super().destroy_node()
+
+
+def _plant(value: str) -> bool:
+    """Whether the ``plant`` parameter says the agent drives a robot (external)."""
+    if value not in ("internal", "external"):
+        raise InputError(f"plant: internal (the exact model) or external (a robot on odom and "
+                         f"cmd topics), got {value!r}")
+    return value == "external"
 
 
 class AgentHost(Node):
@@ -173,7 +202,9 @@ class AgentHost(Node):
             matched = (self.state_subscription.get_publisher_count() >= self.config.agents
                        and self.sample_subscription.get_publisher_count() >= 1
                        and self.topology_subscription.get_publisher_count() >= 1
-                       and self.run_subscription.get_publisher_count() >= 1)
+                       and self.run_subscription.get_publisher_count() >= 1
+                       and all(agent.robot.ready() for agent in self.agents.values()
+                               if agent.robot is not None))
             readers = [
                 agent.state_publisher.get_subscription_count() for agent in self.agents.values()
             ]
@@ -200,7 +231,9 @@ class AgentHost(Node):
         except InputError as error:
             self._apply(self.machine.each("on_malformed", "malformed sample", str(error)))
             return
-        self._apply(self.machine.each("on_sample", *sample))
+        measured = {i: agent.robot.measure(sample[1]) for i, agent in self.agents.items()
+                    if agent.robot is not None and sample[1] in agent.machine.sample_of}
+        self._apply(self.machine.on_sample(*sample, measured))
 
     def _on_topology(self, msg: Image) -> None:
         try:
@@ -221,12 +254,12 @@ class AgentHost(Node):
         self._apply(self.machine.each("on_state", index, stamp_ns, values))
 
 
-def host_agents(ids, context, parameter_overrides=()) -> tuple[AgentHost, list[AgentNode]]:
+def host_agents(ids, context, parameter_overrides=(),
+                namespace: str | None = None) -> tuple[AgentHost, list[AgentNode]]:
     """Make the agent nodes of ``ids`` and the host that feeds them, in one context."""
     agents = [
-        AgentNode(
-            agent_id, context=context, parameter_overrides=parameter_overrides, shared=len(ids) > 1
-        )
+        AgentNode(agent_id, context=context, parameter_overrides=parameter_overrides,
+                  shared=len(ids) > 1, namespace=namespace)
         for agent_id in ids
     ]
     return AgentHost(agents, context=context), agents

@@ -7,8 +7,10 @@ It integrates its dynamics (robots.py) at ``rate`` Hz on the node's clock (ROS t
 ``child_frame`` (``base_link``), with optional Gaussian noise. ``drive``: ``double_integrator``
 (``command: accel`` takes geometry_msgs/AccelStamped on ``cmd_accel``; ``twist`` TwistStamped and
 ``twist_plain`` Twist on ``cmd_vel``) or ``unicycle`` (``twist`` or ``twist_plain``: linear.x and
-angular.z). QoS: odometry reliable, depth 10, so any reader matches; commands are read best
-effort, depth 1, the newest one wins, from a reliable or best-effort writer alike.
+angular.z). Like a robot base's watchdog, it stands still once no command has come for
+``command_timeout`` s, and it ignores a command that is not finite. QoS: odometry reliable,
+depth 10, so any reader matches; commands are read best effort, depth 1, the newest one wins,
+from a reliable or best-effort writer alike.
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ import math
 import sys
 
 import numpy as np
-from geometry_msgs.msg import AccelStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -25,47 +26,47 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 
 from . import protocol
 from .errors import InputError
-from .robots import CommandDelay, Limits, PointRobot, UnicycleRobot, orientation_of
+from .robot_io import COMMAND_TOPICS
+from .robots import DRIVES, CommandDelay, Limits, PointRobot, UnicycleRobot, orientation_of
 from .spin import node_arguments, node_main
-
-COMMANDS = {"accel": ("cmd_accel", AccelStamped), "twist": ("cmd_vel", TwistStamped),
-            "twist_plain": ("cmd_vel", Twist)}
 
 
 class PlantNode(Node):
-    def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "plant"):
-        super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
+    def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "plant",
+                 namespace: str | None = None):
+        super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides),
+                         namespace=namespace)
 
         def number(name, default, minimum=0.0):
             return protocol.declare_checked(self, name, default, float, minimum=minimum)
 
         self.drive = protocol.declare_checked(self, "drive", "double_integrator", str)
         self.command = protocol.declare_checked(self, "command", "accel", str)
-        if self.drive not in ("double_integrator", "unicycle"):
+        if self.drive not in DRIVES:
             raise InputError(f"drive: double_integrator or unicycle (got {self.drive!r})")
-        allowed = ("twist", "twist_plain") if self.drive == "unicycle" else tuple(COMMANDS)
+        allowed = DRIVES[self.drive]
         if self.command not in allowed:
             raise InputError(f"command: {self.drive} takes {', '.join(allowed)} "
                              f"(got {self.command!r})")
         rate, odom_rate = number("rate", 200.0, 1e-3), number("odom_rate", 50.0, 1e-3)
         self.latency_ns = int(number("latency", 0.0) * 1e9)
+        #: a robot base's watchdog: no command for this long (0: never) and it stands still
+        self.command_timeout_ns = int(number("command_timeout", 0.5) * 1e9)
+        self.last_command_ns: int | None = None
         self.noise = (number("position_noise", 0.0), number("velocity_noise", 0.0))
         self.rng = np.random.default_rng(protocol.declare_checked(self, "noise_seed", 0, int))
         self.frame = protocol.declare_checked(self, "frame", "map", str)
         self.child_frame = protocol.declare_checked(self, "child_frame", "base_link", str)
         limits = Limits(*(number(name, 0.0) or math.inf
                           for name in ("max_speed", "max_acceleration", "max_yaw_rate")))
-        start = self.declare_parameter(
-            "initial_pose", [0.0, 0.0, 0.0], ParameterDescriptor(dynamic_typing=True)).value
-        if not (isinstance(start, (list, tuple)) and len(start) == 3
-                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in start)):
-            raise InputError(f"initial_pose: [x, y, yaw] in m and rad (got {start!r})")
+        start = self._triple("initial_pose", "[x, y, yaw] in m and rad")
         if self.drive == "unicycle":
             self.robot = UnicycleRobot(*start, limits)
         else:
-            self.robot = PointRobot([start[0], start[1], 0.0], [0.0, 0.0, 0.0], limits)
+            velocity = self._triple("initial_velocity", "[vx, vy, vz] in m/s")
+            self.robot = PointRobot([start[0], start[1], 0.0], velocity, limits)
         self.commands = CommandDelay(self.latency_ns, None)
-        topic, msg_type = COMMANDS[self.command]
+        topic, msg_type = COMMAND_TOPICS[self.command]
         newest = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability)
         self.create_subscription(msg_type, topic, self._on_command, newest)
         self.odom_publisher = self.create_publisher(Odometry, "odom", 10)
@@ -73,13 +74,32 @@ class PlantNode(Node):
         self.create_timer(1.0 / rate, self._integrate)
         self.create_timer(1.0 / odom_rate, self._publish_odometry)
 
+    def _triple(self, name: str, meaning: str) -> list:
+        value = self.declare_parameter(
+            name, [0.0, 0.0, 0.0], ParameterDescriptor(dynamic_typing=True)).value
+        if not (isinstance(value, (list, tuple)) and len(value) == 3
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)):
+            raise InputError(f"{name}: {meaning} (got {value!r})")
+        return [float(v) for v in value]
+
     def _on_command(self, msg) -> None:
-        self.commands.send(self.get_clock().now().nanoseconds, msg)
+        body = getattr(msg, "accel", None) or getattr(msg, "twist", msg)
+        values = [getattr(getattr(body, part), axis)
+                  for part in ("linear", "angular") for axis in "xyz"]
+        if not all(math.isfinite(v) for v in values):
+            self.get_logger().error("command with a value that is not finite: ignored")
+            return
+        now = self.get_clock().now().nanoseconds
+        self.last_command_ns = now
+        self.commands.send(now, msg)
 
     def _integrate(self) -> None:
         now = self.get_clock().now().nanoseconds
         dt, self.last_ns = (now - self.last_ns) * 1e-9, now
         msg = self.commands.at(now)
+        if (msg is not None and self.command_timeout_ns
+                and now - self.last_command_ns > self.command_timeout_ns + self.latency_ns):
+            msg = None   # the commander fell silent: stand still (zero velocity or acceleration)
         if dt <= 0:
             return
         twist = getattr(msg, "twist", msg)

@@ -180,3 +180,131 @@ class UnicycleRobot:
             self.y += v / w * (math.cos(self.yaw) - math.cos(end))
         self.yaw = math.atan2(math.sin(self.yaw + w * dt), math.cos(self.yaw + w * dt))
         self.speed, self.yaw_rate = v, w
+
+
+#: Drives an agent can command, and the commands each takes (topic type names in agent.py).
+DRIVES = {"double_integrator": ("accel", "twist", "twist_plain"),
+          "unicycle": ("twist", "twist_plain")}
+#: The robots `run --plant simulated` can stand in for: (drive, command) of each kind.
+ROBOT_KINDS = {"accel": ("double_integrator", "accel"),
+               "velocity": ("double_integrator", "twist"),
+               "unicycle": ("unicycle", "twist")}
+#: m, the hand point's distance ahead of a unicycle's axle unless given.
+HAND_OFFSET = 0.1
+
+
+@dataclass(frozen=True)
+class Command:
+    """What an agent sends its robot: an acceleration, or a twist (linear, angular), SI units."""
+
+    kind: str                 # "accel" or "twist"
+    linear: tuple = (0.0, 0.0, 0.0)
+    angular: tuple = (0.0, 0.0, 0.0)
+
+
+class RobotLink:
+    """
+    One agent's robot, seen through its odometry and driven by its commands (no ROS, no clock).
+
+    The point that follows the double integrator is the robot's own origin (``drive:
+    double_integrator``) or its hand point (``unicycle``, in the plane). The state at a sampling
+    instant is the newest odometry advanced exactly to that instant under the input in force;
+    odometry older than ``state_timeout`` s, refused or missing gives no state (InputError why).
+    Between samples the command is u_k (``accel``) or the velocity reference v_k + u_k (t - t_k)
+    (``twist``), the unicycle's mapped to (v, omega) with its newest heading.
+    """
+
+    def __init__(self, drive: str, command: str, dimensions: int, *, frame: str = "map",
+                 hand_offset: float = HAND_OFFSET, state_timeout: float = 0.5):
+        if drive not in DRIVES:
+            raise InputError(f"drive: {' or '.join(DRIVES)} (got {drive!r})")
+        if command not in DRIVES[drive]:
+            raise InputError(
+                f"command: {drive} takes {', '.join(DRIVES[drive])} (got {command!r})")
+        if drive == "unicycle" and dimensions != 2:
+            raise InputError(f"drive unicycle: the team must be planar, dimensions 2 "
+                             f"(got {dimensions})")
+        if drive == "unicycle" and not hand_offset > 0:
+            raise InputError(f"hand_offset: must be > 0 m (got {hand_offset})")
+        if not state_timeout > 0:
+            raise InputError(f"state_timeout: must be > 0 s (got {state_timeout})")
+        self.drive, self.kind, self.dimensions = drive, command.split("_")[0], dimensions
+        self.frame, self.hand_offset, self.state_timeout = frame, hand_offset, state_timeout
+        self.odometry: Odometry | None = None
+        self.refused: str | None = None       # why the newest odometry was refused
+        self.input = np.zeros(dimensions)     # u in force, m/s^2
+        self.held: tuple | None = None        # (u_k, v_k, t_k ns) of the command being sent
+
+    def on_odometry(self, odometry: Odometry) -> str | None:
+        """Take a robot's odometry; return why it is refused (and remember it), else None."""
+        try:
+            measured_state(odometry, self.frame, self.dimensions)
+        except InputError as error:
+            self.refused = str(error)
+            return self.refused
+        if self.odometry is None or odometry.stamp_ns >= self.odometry.stamp_ns:
+            self.odometry, self.refused = odometry, None
+        return None
+
+    def fault(self, now_ns: int) -> str | None:
+        """Return why the robot must not act now (refused or stale odometry), else None."""
+        if self.refused is not None:
+            return self.refused
+        if self.odometry is None:
+            return "no odometry received"
+        age = (now_ns - self.odometry.stamp_ns) * 1e-9
+        if age > self.state_timeout:
+            return f"odometry {age:.3f} s old (state_timeout {self.state_timeout} s)"
+        return None
+
+    def _point(self, odometry: Odometry) -> np.ndarray:
+        """Return position and velocity (dimensions, 2) of the point the double integrator is."""
+        state = measured_state(odometry, self.frame, self.dimensions)
+        if self.drive == "unicycle":
+            yaw = yaw_of(odometry.orientation)
+            state = np.stack([
+                hand_point(odometry.position, yaw, self.hand_offset),
+                hand_velocity(odometry.linear[0], odometry.angular[2], yaw, self.hand_offset),
+            ], axis=-1)
+        return state
+
+    def sample(self, now_ns: int) -> np.ndarray:
+        """Return the state (dimensions, 2) at ``now_ns``; InputError says why there is none."""
+        fault = self.fault(now_ns)
+        if fault is not None:
+            raise InputError(fault)
+        state = self._point(self.odometry)
+        elapsed = max(0.0, (now_ns - self.odometry.stamp_ns) * 1e-9)
+        return np.stack(step_double_integrator(state[:, 0], state[:, 1], self.input, elapsed),
+                        axis=-1)
+
+    def hold(self, held_input, sampled_state, sampled_ns: int) -> None:
+        """Drive by u_k from now on; ``sampled_state`` and ``sampled_ns`` are the sample's."""
+        self.input = np.asarray(held_input, float).reshape(self.dimensions)
+        self.held = (self.input, np.asarray(sampled_state, float)[:, 1], int(sampled_ns))
+
+    def stop(self) -> None:
+        """Command the robot to stand still from now on."""
+        self.input, self.held = np.zeros(self.dimensions), None
+
+    def command(self, now_ns: int) -> Command:
+        """Return the command to send at ``now_ns``: zero when stopped or before any input."""
+        if self.held is None:
+            return Command(self.kind)
+        held_input, velocity, since_ns = self.held
+        if self.kind == "accel":
+            return Command("accel", _padded(held_input))
+        wanted = velocity_reference(velocity, held_input, (now_ns - since_ns) * 1e-9)
+        if self.drive == "double_integrator":   # a twist is in the robot's frame (REP 105)
+            body = rotation(self.odometry.orientation).T @ np.array(_padded(wanted))
+            return Command("twist", tuple(float(v) for v in body))
+        yaw = yaw_of(self.odometry.orientation) + self.odometry.angular[2] * max(
+            0.0, (now_ns - self.odometry.stamp_ns) * 1e-9)
+        speed, yaw_rate = unicycle_command(wanted, yaw, self.hand_offset)
+        return Command("twist", (speed, 0.0, 0.0), (0.0, 0.0, yaw_rate))
+
+
+def _padded(vector) -> tuple:
+    """Return a vector of 1 to 3 axes as (x, y, z)."""
+    values = [float(v) for v in vector]
+    return tuple(values + [0.0] * (3 - len(values)))

@@ -53,8 +53,12 @@ class AgentMachine:
         start_timeout: float = AGENT_START_TIMEOUT,
         supervisor_timeout: float = SUPERVISOR_TIMEOUT,
         sample_of: dict[int, int] | None = None,
+        external: bool = False,
     ):
         self.config = config
+        #: the state at a sample is measured on a robot (``on_sample``'s ``measured``), not stepped
+        self.external = external
+        self.measured: dict[int, object] = {}               # t ns -> the robot's state or fault
         #: k of each sampling instant t_k (ns), from the schedule of the config's seed
         self.sample_of = schedule_index(config) if sample_of is None else sample_of
         self.agent_id = agent_id
@@ -181,13 +185,25 @@ class AgentMachine:
             return [self.report("finished")]
         return []
 
-    def on_sample(self, k: int, stamp_ns: int, topology_id: int) -> list:
+    def on_sample(self, k: int, stamp_ns: int, topology_id: int, measured=None) -> list:
+        """
+        Queue sample k; an external agent's ``measured`` is its robot's state on arrival.
+
+        That is the state (dimensions, n) at the instant the sample arrived, or why the robot has
+        none (a string); the first one of an instant is kept (a re-issue measures nothing).
+        """
         self.heard_supervisor = self.clock.awake
         self.started = True
         if self.finished:
             return []
+        if self.external and measured is not None:
+            self.measured.setdefault(stamp_ns, measured)
         self.pending_samples.append((k, stamp_ns, topology_id))
         return self._advance()
+
+    def on_plant_fault(self, reason: str) -> list:
+        """Stop on a robot that must not act (stale or refused odometry): zero input, reported."""
+        return [] if self.finished else self._fail(f"robot stopped: {reason}")
 
     def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "") -> list:
         """
@@ -273,7 +289,13 @@ class AgentMachine:
         if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
             return self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
         actions = []
-        if self.last_stamp_ns is not None:
+        if self.external:
+            measured = self.measured.pop(stamp_ns, "not measured")
+            self.measured = {t: m for t, m in self.measured.items() if t > stamp_ns}
+            if isinstance(measured, str):
+                return self._fail(f"robot stopped: no state at sample {k}: {measured}")
+            self.state = measured
+        elif self.last_stamp_ns is not None:
             self.state = self.law.step(
                 self.state, self.held_input, seconds(stamp_ns - self.last_stamp_ns)
             )
@@ -396,6 +418,13 @@ class HostMachine:
             if alive:
                 actions.append(Report(None, ALIVE, Level.OK, (("agents", ",".join(alive)),)))
         return actions
+
+    def on_sample(self, k: int, stamp_ns: int, topology_id: int, measured=None) -> list:
+        """Give each agent the sample; ``measured`` holds external agents' states by agent id."""
+        measured = measured or {}
+        return [action for agent in self.agents
+                for action in agent.on_sample(k, stamp_ns, topology_id,
+                                              measured.get(agent.agent_id))]
 
     def on_topology(self, topology_id: int, weights: np.ndarray) -> list:
         """Check a topology once for all agents against the certified region."""
