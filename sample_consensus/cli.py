@@ -510,6 +510,20 @@ def _agents_here(args, config) -> tuple[list[int], bool]:
     return list(range(config.agents)), True
 
 
+def _robots(args) -> tuple:
+    """Return the kinds of simulated robots `run --plant simulated --robots ...` asks for."""
+    from .errors import brief
+    from .robots import ROBOT_KINDS
+
+    if args.plant == "internal":
+        return ()
+    kinds = tuple(args.robots.split(","))
+    unknown = [kind for kind in kinds if kind not in ROBOT_KINDS]
+    if unknown:
+        raise InputError(f"--robots: kinds of {', '.join(ROBOT_KINDS)} (got {brief(unknown)})")
+    return kinds
+
+
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
@@ -534,6 +548,12 @@ def cmd_run(args) -> int:
             f"{args.agent_timeout}): a killed process can stall the others' writers for 1 s; "
             "use --transport udp for less"
         )
+    robots = _robots(args)
+    if robots:
+        args.paced = True   # robots live in real time
+        if args.agents_per_process != 1 or args.namespace:
+            raise InputError("--plant simulated: one agent per process, each with its robot in "
+                             "/robot_<i> (no --agents-per-process or --namespace)")
     agent_ids, supervisor_here = _agents_here(args, config)
     if (args.only_agents or args.skip_agents) and args.domain_id is None:
         raise InputError("--domain-id: every host of a run must use the same one; give it")
@@ -563,6 +583,7 @@ def cmd_run(args) -> int:
         static_peers=args.static_peers,
         transport=args.transport,
         namespace=args.namespace,
+        robots=robots,
     )
     with tqdm(
         total=config.steps, desc="samples", unit="sample", disable=None, file=sys.stderr
@@ -602,7 +623,19 @@ def cmd_run(args) -> int:
         f"{summary['final_disagreement']:.3e}; "
         f"V decreased at every sample: {summary['lyapunov_decreased_every_sample']}; wrote {out}"
     )
+    if "timing" in summary:
+        print(timing_line(summary["timing"]))
     return 0
+
+
+def timing_line(timing: dict) -> str:
+    """One line of a run's robot timing (summary or bag), in ms."""
+    def ms(spread):
+        return "/".join("-" if v is None else f"{v * 1e3:.1f}" for v in spread.values())
+
+    return (f"robots: command delay p50/p99/max {ms(timing['command_delay_s'])} ms, sampling "
+            f"jitter {ms(timing['sampling_jitter_s'])} ms, over {timing['records']} samples; "
+            f"certified input delay {timing['certified_input_delay_s'] * 1e3:.0f} ms")
 
 
 def cmd_analyze(args) -> int:
@@ -809,6 +842,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATTERN",
         help="each agent process in its own namespace, e.g. robot_{i} ({i}: its first agent)",
     )
+    p.add_argument("--plant", choices=["internal", "simulated"], default="internal",
+                   help="simulated: each agent drives a simulated robot (odom in, commands out) "
+                        "in /robot_<i>, in real time")
+    p.add_argument("--robots", default="accel,velocity,unicycle", metavar="KINDS",
+                   help="with --plant simulated, the robots cycled over the agents: accel "
+                        "(AccelStamped), velocity (TwistStamped), unicycle (hand point)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(

@@ -27,6 +27,8 @@ import yaml
 
 from .config import ExperimentConfig
 from .errors import InputError
+from .robots import HAND_OFFSET, ROBOT_KINDS, hand_point
+from .schedule import initial_state
 from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT,
                        SUPERVISOR_TIMEOUT)
 
@@ -37,6 +39,11 @@ class Child:
     process: subprocess.Popen
     log: Path
     agent_ids: tuple = ()
+
+    @property
+    def robot(self) -> bool:
+        """Say whether this is a simulated robot: it runs until ended, after its agent."""
+        return self.name.startswith("plant_")
 
     def tail(self, lines: int = 5) -> str:
         try:
@@ -67,6 +74,9 @@ class RunOptions:
     extra_env: dict = field(default_factory=dict)
     namespace: str | None = None  # pattern of each agent process's namespace, e.g. robot_{i}
     agent_ros_args: list = field(default_factory=list)  # more --ros-args for every agent process
+    #: kinds (robots.ROBOT_KINDS) of the simulated robots, cycled over the agents; empty: the
+    #: agents integrate their own model. Each robot and its agent live in /robot_<i>.
+    robots: tuple = ()
 
 
 NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
@@ -396,13 +406,17 @@ def _run_once(
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
             placed = (["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"]
                       if options.namespace else [])
+            if options.robots:
+                placed = _start_robot(children, config, options, ids, python, env, logs)
             _start(children, name,
                    [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
                     *_parameters(supervisor_timeout=float(options.supervisor_timeout)), *placed,
                     *options.agent_ros_args], env, logs, agent_ids=ids)
         failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:
-        killed = stop_children(children)
+        # agents first: their last command (stand still) must reach robots that still listen
+        killed = stop_children([c for c in children if not c.robot])
+        killed += stop_children([c for c in children if c.robot])
         if killed or any(c.process.returncode == -signal.SIGKILL for c in children):
             remove_stale_shared_memory()  # a SIGKILLed process cannot remove its segments
         if reader is not None:
@@ -430,6 +444,27 @@ def _run_once(
     return summary, failure
 
 
+def robot_of(config: ExperimentConfig, kinds, agent_id: int) -> tuple[str, str, list]:
+    """(drive, command, initial pose [x, y, yaw]) of agent ``agent_id``'s simulated robot."""
+    drive, command = ROBOT_KINDS[kinds[agent_id % len(kinds)]]
+    position = initial_state(config)[0][agent_id]
+    # a unicycle's hand point, not its axle, starts where the config puts the agent (heading 0)
+    axle = hand_point(position, 0.0, -HAND_OFFSET if drive == "unicycle" else 0.0)
+    return drive, command, [float(axle[0]), float(axle[1]), 0.0]
+
+
+def _start_robot(children, config, options, ids, python, env, logs) -> list[str]:
+    """Start agent ``ids[0]``'s simulated robot in /robot_<i>; its agent's extra ROS args."""
+    (agent_id,) = ids
+    drive, command, pose = robot_of(config, options.robots, agent_id)
+    namespace = f"/robot_{agent_id}"
+    _start(children, f"plant_{agent_id}",
+           [*python, "sample_consensus.plant", "--ros-args", "-r", f"__ns:={namespace}",
+            *_parameters(drive=drive, command=command, initial_pose=pose)], env, logs)
+    return ["-r", f"__ns:={namespace}",
+            *_parameters(plant="external", drive=drive, command=command)]
+
+
 def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,
                       summary_path: Path) -> str | None:
     """
@@ -438,7 +473,7 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
     Then every other child (agents in the team, a recorder) must end by itself. Returns the
     failure, or None.
     """
-    others = [c for c in children if c is not supervisor]
+    others = [c for c in children if c is not supervisor and not c.robot]
     if supervisor is not None:
         while supervisor.process.poll() is None:
             time.sleep(0.05)

@@ -1,0 +1,251 @@
+"""Agents on simulated robots (plant: external), in process: consensus, timing and safety."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from geometry_msgs.msg import AccelStamped, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+
+from sample_consensus.agent import host_agents
+from sample_consensus.config import from_mapping
+from sample_consensus.design import controller
+from sample_consensus.plant import PlantNode
+from sample_consensus.protocol import experiment_overrides
+from sample_consensus.robots import hand_point
+from sample_consensus.schedule import draw_schedule, initial_state
+from sample_consensus.spin import run_nodes
+from sample_consensus.supervisor import SupervisorNode
+from sample_consensus.topology import laplacian
+
+RATE = 200.0       # Hz, the plants' integration
+OFFSET = 0.2       # m, the unicycles' hand point
+
+
+def team_config(**overrides):
+    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
+                  switch_every=10, steps=30, seed=2, initial_position_spread=2.0,
+                  initial_velocity_spread=0.0)
+    return from_mapping({**values, **overrides})
+
+
+def run_team(config, drive="double_integrator", command="accel", timeout=40.0, agent=(),
+             plant=(), guests=None, until=None):
+    """
+    Run a paced supervisor, one plant and one external agent per robot in ``/robot_<i>``.
+
+    The robots start at rest where the config puts the agents (a unicycle's hand point there,
+    heading 0). ``until(supervisor)`` ends the run early. The agents are destroyed first (as
+    when a process ends) and the rest spun 0.5 s more, so their last word reaches the robots.
+    Returns (supervisor, plants, agent nodes).
+    """
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes, plants, agents, team = [], [], [], []
+    try:
+        overrides = experiment_overrides(config)
+        supervisor = SupervisorNode(context=context, parameter_overrides=[
+            *overrides, Parameter("paced", value=True)])
+        nodes.append(supervisor)
+        position, _ = initial_state(config)
+        for i in range(config.agents):
+            axle = hand_point(position[i], 0.0, -OFFSET if drive == "unicycle" else 0.0)
+            plants.append(PlantNode(context=context, namespace=f"/robot_{i}", parameter_overrides=[
+                Parameter("drive", value=drive), Parameter("command", value=command),
+                Parameter("rate", value=RATE),
+                Parameter("initial_pose", value=[float(axle[0]), float(axle[1]), 0.0]), *plant]))
+            host, nodes_of_agent = host_agents([i], context, [
+                *overrides, Parameter("plant", value="external"), Parameter("drive", value=drive),
+                Parameter("command", value=command), Parameter("hand_offset", value=OFFSET),
+                *agent], namespace=f"/robot_{i}")
+            agents += nodes_of_agent
+            team += [host, *nodes_of_agent]
+            nodes += [plants[-1]]
+        if guests is not None:
+            nodes += guests(context)
+        deadline = time.monotonic() + timeout
+        run_nodes([*nodes, *team], context,
+                  lambda: (until or (lambda s: s.done))(supervisor) or time.monotonic() > deadline)
+        assert time.monotonic() < deadline, f"the robot team did not end within {timeout} s"
+        for node in team:
+            node.destroy_node()
+        team = []
+        end = time.monotonic() + 0.5
+        run_nodes(nodes, context, lambda: time.monotonic() > end)
+        return supervisor, plants, agents
+    finally:
+        for node in [*nodes, *team]:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predicts():
+    """
+    Every measured sample is the exact step of the sampled law, up to what timing explains.
+
+    Robot i's input changes from u_(k-1) to u_k not at its sampling instant s_k but d later: its
+    command delay (measured, on /consensus/timing) plus at most two integration periods of the
+    plant (one for the command to be taken, one for delivery within the process). Its interval
+    is H = s_(k+1) - s_k (measured), not h_k. Integrating exactly over [s_k, s_(k+1)]:
+    p = p_k + v_k H + u_k H^2 / 2 + (u_(k-1) - u_k)(d H - d^2 / 2), v = v_k + u_k H +
+    (u_(k-1) - u_k) d. The odometry is exact (no noise) and advanced to s_k by the agent under
+    the input in force, so only the unknown part of d (2 / RATE at most) is left: the residual
+    against this formula with d = the command delay is at most |u_(k-1) - u_k| (2 / RATE) (H + 1).
+    """
+    config = team_config()
+    supervisor, _, _ = run_team(config)
+    report = supervisor.report
+    assert report["outcome"] == "finished", report["reason"]
+    got = supervisor.trajectories()
+    p, v = got["position"][0], got["velocity"][0]
+    assert report["final_disagreement"] < 0.5 * supervisor.machine.disagreement[0]
+    assert report["lyapunov_decreased_every_sample"]
+
+    gain, _ = controller(config.region)
+    schedule = draw_schedule(config)
+    sampled = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
+    assert len(sampled) == config.agents * (config.steps + 1)
+    previous = np.zeros((config.agents, config.dimensions))
+    checked = 0
+    for k in range(config.steps):
+        rows = laplacian(schedule.weights[schedule.topology_index[k]])
+        u = -(rows @ (gain[0] * p[k] + gain[1] * v[k]))
+        for i in range(config.agents):
+            s, command = sampled[i, k]
+            big_h = (sampled[i, k + 1][0] - s) * 1e-9
+            d = (command - s) * 1e-9
+            du = previous[i] - u[i]
+            expected_p = p[k, i] + v[k, i] * big_h + u[i] * big_h ** 2 / 2 + du * (
+                d * big_h - d * d / 2)
+            expected_v = v[k, i] + u[i] * big_h + du * d
+            bound = np.abs(du) * (2 / RATE) * (big_h + 1) + 1e-9
+            assert np.all(np.abs(p[k + 1, i] - expected_p) <= bound), (k, i)
+            assert np.all(np.abs(v[k + 1, i] - expected_v) <= bound), (k, i)
+            checked += 1
+        previous = u
+    assert checked == config.agents * config.steps
+
+    timing = report["timing"]
+    # the report is written once the last states are in, before their commands are timed
+    assert timing["records"] >= config.agents * config.steps
+    assert 0 < timing["command_delay_s"]["p50"] <= timing["command_delay_s"]["max"] < config.hmax
+    assert timing["certified_input_delay_s"] == 0.0   # the paper's certificate: u_k at t_k
+    assert timing["delay_within_certificate"] is False
+
+
+def test_a_unicycle_team_reaches_rendezvous_with_its_hand_points():
+    config = team_config(steps=40)
+    supervisor, plants, _ = run_team(config, drive="unicycle", command="twist")
+    assert supervisor.report["outcome"] == "finished", supervisor.report["reason"]
+    disagreement = supervisor.machine.disagreement
+    assert disagreement[-1] < 0.5 * disagreement[0]
+    hands = np.array([hand_point([r.robot.x, r.robot.y], r.robot.yaw, OFFSET) for r in plants])
+    start, _ = initial_state(config)
+    assert np.ptp(hands, axis=0).max() < 0.5 * np.ptp(start, axis=0).max()
+
+
+def _odometry_spy(context, topic, kind):
+    received = []
+    node = rclpy.create_node("spy", context=context)
+    node.create_subscription(kind, topic, received.append, 10)
+    return node, received
+
+
+@pytest.mark.parametrize("fault, parameters, reason", [
+    ("stale odometry", [Parameter("odom_rate", value=1.0)], "old (state_timeout"),
+    ("wrong frame", [Parameter("frame", value="odom")], "not the team's 'map'"),
+])
+def test_a_robot_whose_odometry_cannot_be_trusted_is_stopped(fault, parameters, reason):
+    """Robot 0's agent fails with the reason, the run aborts, robot 0 is told to stand still."""
+    config = team_config()
+    spies = []
+
+    def guests(context):
+        node, received = _odometry_spy(context, "/robot_0/cmd_accel", AccelStamped)
+        spies.append(received)
+        return [node]
+
+    supervisor, _, agents = run_team(
+        config, plant=parameters, guests=guests, timeout=60.0)
+    assert supervisor.report["outcome"] == "aborted", supervisor.report["reason"]
+    failures = [a.failure for a in agents if a.failure]
+    assert failures and all(reason in f and "robot stopped" in f for f in failures), (
+        failures, supervisor.report["reason"])
+    last = spies[0][-1].accel.linear
+    assert (last.x, last.y, last.z) == (0.0, 0.0, 0.0)
+
+
+def test_odometry_that_is_not_finite_stops_the_robot():
+    config = team_config()
+
+    def guests(context):
+        node = rclpy.create_node("bad_odometry", context=context)
+        publisher = node.create_publisher(Odometry, "/robot_1/odom", 10)
+
+        def poison():
+            msg = Odometry()
+            msg.header.frame_id, msg.pose.pose.orientation.w = "map", 1.0
+            msg.pose.pose.position.x = math.nan
+            publisher.publish(msg)
+        node.create_timer(0.05, poison)
+        return [node]
+
+    supervisor, _, agents = run_team(config, guests=guests, timeout=60.0)
+    assert supervisor.report["outcome"] == "aborted"
+    assert "not finite" in agents[1].failure and "robot stopped" in agents[1].failure
+
+
+def test_a_stopped_run_leaves_velocity_robots_commanded_to_stand_still():
+    config = team_config(steps=1000)
+    spies = []
+
+    def guests(context):
+        node, received = _odometry_spy(context, "/robot_2/cmd_vel", TwistStamped)
+        spies.append(received)
+        return [node]
+
+    supervisor, plants, _ = run_team(config, command="twist", guests=guests,
+                                     until=lambda supervisor: supervisor.machine.k > 5)
+    assert supervisor.machine.k > 5
+    twist = spies[0][-1].twist
+    assert (twist.linear.x, twist.linear.y, twist.angular.z) == (0.0, 0.0, 0.0)
+
+
+def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_path):
+    """Four robots of the three kinds, each with its agent in /robot_<i>, one process each."""
+    from processes import finish, processes_mentioning
+
+    config = tmp_path / "robots.yaml"
+    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
+                  switch_every=10, steps=20, seed=2, initial_position_spread=2.0,
+                  initial_velocity_spread=0.0)
+    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    out = tmp_path / "run"
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant",
+         "simulated", "--robots", "accel,velocity,unicycle", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        ((code, stdout, stderr),) = finish([launcher], timeout=120)
+    finally:
+        for pid in processes_mentioning(str(out)):
+            os.kill(pid, signal.SIGKILL)
+    assert code == 0, stderr
+    assert "robots: command delay p50/p99/max" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "finished" and summary["paced"] is True
+    assert summary["timing"]["records"] >= 4 * 20
+    assert summary["launcher"]["processes"] == 9 and summary["launcher"]["left_running"] == []
+    assert sorted(p.name for p in (out / "logs").glob("plant_*.log")) == [
+        f"plant_{i}.log" for i in range(4)]
+    disagreement = np.load(out / "trajectories.npz")["disagreement"][0]
+    assert summary["lyapunov_decreased_every_sample"] and disagreement[-1] < disagreement[0]
