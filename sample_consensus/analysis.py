@@ -17,7 +17,9 @@ from .config import ExperimentConfig, from_published
 from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
 from .lockstep import Phase, RunStatus
+from .schedule import draw_schedule
 from .simulate import state_disagreement, state_lyapunov
+from .timing import decode_timing, timing_summary
 from .state_layout import StateLayout
 from .yamlfile import read_yaml
 
@@ -62,6 +64,9 @@ class RecordedRun:
     states: dict[tuple[int, int], tuple] = field(default_factory=dict)
     duplicates: int = 0
     outcome: str = ""
+    origin_ns: int | None = None      # t_0 on the supervisor's clock, when paced
+    time_scale: float = 1.0
+    timing: list = field(default_factory=list)   # robots': (agent, k, sampled ns, command ns)
 
     def trajectories(self):
         """
@@ -125,6 +130,8 @@ def read_run(folder: str | Path) -> RecordedRun:
                 )
             if status.phase in (Phase.FINISHED, Phase.ABORTED):
                 run.outcome = status.phase.value
+            if status.origin_ns is not None:
+                run.origin_ns, run.time_scale = status.origin_ns, status.time_scale
         else:
             pending.append((topic, msg))
     if run is None:
@@ -144,6 +151,13 @@ def read_run(folder: str | Path) -> RecordedRun:
             if (t, agent) in run.states:
                 run.duplicates += 1
             run.states[(t, agent)] = (list(msg.position), list(msg.velocity), list(msg.effort))
+        elif topic.endswith("/timing"):
+            try:
+                run.timing.append(decode_timing(msg.name, msg.message,
+                                                {kv.key: kv.value for kv in msg.values},
+                                                run.config.agents))
+            except InputError:
+                pass   # not an agent's timing: recorded, says nothing
     run.samples = sorted(
         {(k, t): (k, t, topology) for k, t, topology in sorted(run.samples)}.values()
     )
@@ -182,6 +196,9 @@ def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
         "disagreement": d.tolist(),
         "lyapunov": v.tolist(),
     }
+    if run.timing and run.origin_ns is not None:
+        stamps_ns = draw_schedule(run.config, file_topologies=run.file_topologies).stamps_ns
+        report["timing"] = timing_summary(run.timing, run.origin_ns, stamps_ns, run.time_scale)
     if compare_with_simulator and complete.any():
         rows = np.flatnonzero(complete)
         expected = _simulated_states(run, len(stamps))[rows]

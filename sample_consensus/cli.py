@@ -649,6 +649,8 @@ def cmd_analyze(args) -> int:
             key: value for key, value in report.items() if key not in ("disagreement", "lyapunov")
         }
         _print(summary, False)
+        if "timing" in report:
+            print(timing_line(report["timing"]))
     healthy = (
         report["lyapunov_decreased_every_sample"]
         and not report["samples_with_missing_states"]

@@ -347,20 +347,6 @@ def timing_message(agent_id: int, k: int, sampled_ns: int, command_ns: int | Non
     return status_message(agent_name(agent_id), "timing", node=node, **values)
 
 
-def decode_timing(msg: DiagnosticStatus, agents: int) -> tuple[int, int, int, int | None]:
-    """Return (agent, k, sampled ns, command ns or None), or raise InputError naming why not."""
-    index = agent_index(msg.name, agents)
-    values = status_values(msg)
-    try:
-        k, sampled = int(values["sample"]), int(values["sampled_ns"])
-        command = int(values["command_ns"]) if "command_ns" in values else None
-    except (KeyError, ValueError) as error:
-        raise InputError(f"timing of {msg.name[:40]!r}: {type(error).__name__}") from None
-    if index is None or msg.message != "timing" or not 0 <= k < 2 ** 63:
-        raise InputError(f"timing of {msg.name[:40]!r}: not an agent's timing")
-    return index, k, sampled, command
-
-
 def publishers_by_topic(node: Node, topics) -> dict[str, list[str]]:
     """
     Return the full names (/namespace/name) of the nodes publishing each of ``topics``.

@@ -37,6 +37,7 @@ from .lockstep import (
 )
 from .lockstep.supervisor import WATCHED_TOPICS, SupervisorMachine
 from .spin import node_arguments, node_main
+from .timing import decode_timing
 
 
 class SupervisorNode(Node):
@@ -177,7 +178,8 @@ class SupervisorNode(Node):
 
     def _on_timing(self, msg: DiagnosticStatus) -> None:
         try:
-            timing = protocol.decode_timing(msg, self.machine.config.agents)
+            timing = decode_timing(msg.name, msg.message, protocol.status_values(msg),
+                                   self.machine.config.agents)
         except InputError as error:
             self._apply(self.machine.on_malformed_state(str(error), "malformed timing"))
             return

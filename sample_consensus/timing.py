@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
+from .lockstep import agent_index
+
 #: Records kept per run at most: (agent, k) pairs beyond it are counted, not stored.
 MAX_RECORDS = 1_000_000
 
@@ -48,3 +51,20 @@ def timing_summary(records, origin_ns: int, stamps_ns, time_scale: float,
         "certified_input_delay_s": certified_delay,
         "delay_within_certificate": None if longest is None else longest <= certified_delay,
     }
+
+
+def decode_timing(name: str, message: str, values: dict, agents: int) -> tuple:
+    """
+    Return (agent, k, sampled ns, command ns or None) of a timing status.
+
+    ``values`` are the status's key/value pairs; InputError names why it is not an agent's timing.
+    """
+    index = agent_index(name, agents)
+    try:
+        k, sampled = int(values["sample"][:20]), int(values["sampled_ns"][:20])
+        command = int(values["command_ns"][:20]) if "command_ns" in values else None
+    except (KeyError, ValueError) as error:
+        raise InputError(f"timing of {name[:40]!r}: {type(error).__name__}") from None
+    if index is None or message != "timing" or k < 0:
+        raise InputError(f"timing of {name[:40]!r}: not an agent's timing")
+    return index, k, sampled, command

@@ -17,6 +17,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 
 from sample_consensus.agent import host_agents
+from sample_consensus.analysis import analyze
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.plant import PlantNode
@@ -232,7 +233,8 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
     out = tmp_path / "run"
     launcher = subprocess.Popen(
         [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant",
-         "simulated", "--robots", "accel,velocity,unicycle", "--out", str(out)],
+         "simulated", "--robots", "accel,velocity,unicycle", "--out", str(out), "--record",
+         str(tmp_path / "bag")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         ((code, stdout, stderr),) = finish([launcher], timeout=120)
@@ -244,8 +246,16 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "finished" and summary["paced"] is True
     assert summary["timing"]["records"] >= 4 * 20
-    assert summary["launcher"]["processes"] == 9 and summary["launcher"]["left_running"] == []
+    assert summary["launcher"]["processes"] == 10 and summary["launcher"]["left_running"] == []
     assert sorted(p.name for p in (out / "logs").glob("plant_*.log")) == [
         f"plant_{i}.log" for i in range(4)]
     disagreement = np.load(out / "trajectories.npz")["disagreement"][0]
     assert summary["lyapunov_decreased_every_sample"] and disagreement[-1] < disagreement[0]
+
+    # the bag has every timing the summary had, and the last sample's too
+    recorded = analyze(tmp_path / "bag")
+    assert recorded["timing"]["records"] >= summary["timing"]["records"]
+    assert (recorded["timing"]["command_delay_s"]["max"]
+            >= summary["timing"]["command_delay_s"]["max"])
+    assert recorded["timing"]["sampling_jitter_s"]["p50"] == pytest.approx(
+        summary["timing"]["sampling_jitter_s"]["p50"], abs=5e-3)

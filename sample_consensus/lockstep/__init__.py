@@ -126,6 +126,8 @@ class RunStatus:
     run_id: str = ""
     #: t_0 on the supervisor's clock (ROS time, ns), once running: robots are timed against it
     origin_ns: int | None = None
+    #: wall (or ROS) seconds per schedule second once paced: t_k is due at origin + t_k * it
+    time_scale: float = 1.0
 
     def values(self) -> dict[str, str]:
         values = {
@@ -144,6 +146,7 @@ class RunStatus:
             values["run_id"] = self.run_id
         if self.origin_ns is not None:
             values["origin_ns"] = str(self.origin_ns)
+            values["time_scale"] = repr(self.time_scale)
         return values
 
     @classmethod
@@ -164,6 +167,7 @@ class RunStatus:
                 values.get("reason", ""),
                 values.get("run_id", "")[:64],
                 int(values["origin_ns"]) if "origin_ns" in values else None,
+                float(values.get("time_scale", 1.0)),
             )
         except (KeyError, ValueError, TypeError) as error:
             raise InputError(

@@ -131,6 +131,7 @@ class SupervisorMachine:
                 reason,
                 self.run_id,
                 self.origin_ns,
+                self.time_scale,
             ),
             level,
         )
