@@ -131,3 +131,39 @@ def delay_rate_figure(panels: dict, path: str | Path) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def robots_figure(measured: dict, ideal, kinds: list[str], path: str | Path) -> None:
+    """
+    Robot paths in the plane against the ideal simulator's, and the disagreement of both.
+
+    ``measured`` is a robot run's trajectories (run's schema), ``ideal`` simulate's result for
+    the same config; ``kinds`` names each robot's kind for the legend.
+    """
+    position = measured["position"][0]                      # (samples, agents, 2)
+    samples = position.shape[0]
+    ideal_position = ideal.position[0, :samples]
+    t = np.concatenate([[0.0], np.cumsum(measured["h"][0])])[:samples]
+    fig, (paths, error) = plt.subplots(1, 2, figsize=(11, 4.5), dpi=120)
+    for i in range(position.shape[1]):
+        line, = paths.plot(position[:, i, 0], position[:, i, 1], linewidth=1.2,
+                           label=f"robot {i} ({kinds[i]})")
+        paths.plot(ideal_position[:, i, 0], ideal_position[:, i, 1], "--", linewidth=0.8,
+                   color=line.get_color())
+        paths.plot(*position[0, i], "o", color=line.get_color(), markersize=4)
+    paths.set_xlabel("x [m] (map)")
+    paths.set_ylabel("y [m]")
+    paths.set_aspect("equal")
+    paths.set_title("sampled positions (solid) and the ideal simulator (dashed)")
+    paths.legend(fontsize=7)
+    error.semilogy(t, measured["disagreement"][0], label="robots: disagreement")
+    error.semilogy(t, ideal.disagreement[0, :samples], "--", label="simulator: disagreement")
+    error.semilogy(t, np.abs(position - ideal_position).max(axis=(1, 2)),
+                   label="max |robot - simulator| position")
+    error.set_xlabel("t_k [s]")
+    error.set_ylabel("m")
+    error.grid(True, which="both", linewidth=0.3)
+    error.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

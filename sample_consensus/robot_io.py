@@ -51,7 +51,7 @@ class RobotIO:
             declare("drive", "double_integrator"), self.command_kind, dimensions,
             frame=declare("frame", "map"), hand_offset=declare("hand_offset", HAND_OFFSET, float),
             state_timeout=declare("state_timeout", 0.5, float))
-        rate = declare("command_rate", 20.0, float, minimum=1e-3)
+        rate = declare("command_rate", 50.0, float, minimum=1e-3)
         topic, self.command_type = COMMAND_TOPICS[self.command_kind]
         self.command_publisher = node.create_publisher(
             self.command_type, topic, QoSProfile(depth=1))
