@@ -9,7 +9,6 @@ process's HostMachine and publish the actions it returns.
 from __future__ import annotations
 
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
@@ -159,8 +158,9 @@ class AgentHost(Node):
     def __init__(self, agents: list[AgentNode], *, context=None):
         self.agents = {agent.agent_id: agent for agent in agents}
         self.config = agents[0].config
+        self.seconds = protocol.seconds_of(agents[0])
         self.machine = HostMachine(
-            self.config, list(self.agents), now=time.monotonic(), **agents[0].options
+            self.config, list(self.agents), now=self.seconds(), **agents[0].options
         )
         super().__init__(self.machine.name, context=context, cli_args=own_name(self.machine.name))
         for agent, machine in zip(agents, self.machine.agents):
@@ -197,7 +197,7 @@ class AgentHost(Node):
                 self.agents[action.agent_id].apply(action)
 
     def _tick(self) -> None:
-        actions = self.machine.on_tick(time.monotonic())
+        actions = self.machine.on_tick(self.seconds())
         if not any(machine.started for machine in self.machine.agents):
             matched = (self.state_subscription.get_publisher_count() >= self.config.agents
                        and self.sample_subscription.get_publisher_count() >= 1

@@ -64,7 +64,6 @@ class RecordedRun:
     states: dict[tuple[int, int], tuple] = field(default_factory=dict)
     duplicates: int = 0
     outcome: str = ""
-    origin_ns: int | None = None      # t_0 on the supervisor's clock, when paced
     time_scale: float = 1.0
     timing: list = field(default_factory=list)   # robots': (agent, k, sampled ns, command ns)
 
@@ -130,8 +129,7 @@ def read_run(folder: str | Path) -> RecordedRun:
                 )
             if status.phase in (Phase.FINISHED, Phase.ABORTED):
                 run.outcome = status.phase.value
-            if status.origin_ns is not None:
-                run.origin_ns, run.time_scale = status.origin_ns, status.time_scale
+            run.time_scale = status.time_scale
         else:
             pending.append((topic, msg))
     if run is None:
@@ -196,9 +194,9 @@ def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
         "disagreement": d.tolist(),
         "lyapunov": v.tolist(),
     }
-    if run.timing and run.origin_ns is not None:
+    if run.timing:
         stamps_ns = draw_schedule(run.config, file_topologies=run.file_topologies).stamps_ns
-        report["timing"] = timing_summary(run.timing, run.origin_ns, stamps_ns, run.time_scale)
+        report["timing"] = timing_summary(run.timing, stamps_ns, run.time_scale, run.config)
     if compare_with_simulator and complete.any():
         rows = np.flatnonzero(complete)
         expected = _simulated_states(run, len(stamps))[rows]

@@ -524,6 +524,24 @@ def _robots(args) -> tuple:
     return kinds
 
 
+def _certified_delay(config):
+    """
+    Refuse a robot team whose delay bound the gain does not certify; else the config with T.
+
+    The T found is written into the config the processes get, so that the supervisor checks it
+    instead of searching it again.
+    """
+    from .controller import delayed_controller
+
+    *_, gain, transform, certificate = delayed_controller(config)
+    if not certificate.certified:
+        raise InputError(
+            f"input_delay: gain {gain.tolist()} is not certified for delays up to "
+            f"{config.delay_bounds[1]} s with h_min {config.h_min} s; refusing to run "
+            f"(`certify --config FILE --max-input-delay` finds the largest bound)")
+    return config.replace(transform=[float(v) for v in transform.ravel()])
+
+
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
@@ -532,8 +550,11 @@ def cmd_run(args) -> int:
     from .launch import RunOptions, run
 
     config = _load(args)
-    law, transform = agent_law(config)
-    if not certify(law.gain, transform, config.region, law.a, law.b).certified:
+    robots = _robots(args)
+    law, transform = agent_law(config, on_robots=bool(robots))
+    if config.delayed:
+        config = _certified_delay(config)
+    elif not certify(law.gain, transform, config.region, law.a, law.b).certified:
         raise InputError(
             f"gain {law.gain.tolist()} is not certified for the region; refusing to run"
         )
@@ -548,7 +569,6 @@ def cmd_run(args) -> int:
             f"{args.agent_timeout}): a killed process can stall the others' writers for 1 s; "
             "use --transport udp for less"
         )
-    robots = _robots(args)
     if robots:
         args.paced = True   # robots live in real time
         if args.agents_per_process != 1 or args.namespace:
@@ -635,7 +655,9 @@ def timing_line(timing: dict) -> str:
 
     return (f"robots: command delay p50/p99/max {ms(timing['command_delay_s'])} ms, sampling "
             f"jitter {ms(timing['sampling_jitter_s'])} ms, over {timing['records']} samples; "
-            f"certified input delay {timing['certified_input_delay_s'] * 1e3:.0f} ms")
+            f"certified input delay {timing['certified_input_delay_s'] * 1e3:.0f} ms (within: "
+            f"{timing['delay_within_certificate']}), intervals within [h_min, hmax): "
+            f"{timing['intervals_within_region']}")
 
 
 def cmd_analyze(args) -> int:

@@ -65,17 +65,11 @@ def delayed_controller(config: ExperimentConfig):
     double integrator; T ((n + m) square) from the config, or searched for K by the SDP. The
     certificate is for the config's region, delay bound and h_min.
     """
-    from .delay import DelayRegion, certify_gain, synthesize_delayed
+    from .delay import DelayRegion, certify_gain
 
     a, b = config.system()
     n, m = b.shape
-    region = DelayRegion.of(config)
-    if config.gain:
-        gain = _given_gain(config, m, n)
-    elif config.double_integrator:
-        gain = np.asarray(controller(config.region)[0]).reshape(1, 2)
-    else:
-        gain = synthesize_delayed(region, a, b).gain
+    gain = _delayed_gain(config, a, b)
     transform = None
     if config.transform:
         if len(config.transform) != (n + m) ** 2:
@@ -84,16 +78,36 @@ def delayed_controller(config: ExperimentConfig):
                 f"(got {len(config.transform)})"
             )
         transform = np.array(config.transform).reshape(n + m, n + m)
-    transform, certificate = certify_gain(gain, region, a, b, transform)
+    transform, certificate = certify_gain(gain, DelayRegion.of(config), a, b, transform)
     return a, b, gain, transform, certificate
 
 
-def agent_law(config: ExperimentConfig) -> tuple[AgentLaw, np.ndarray]:
-    """Return the law every agent node applies, and T, for ``config`` (no synthesis)."""
-    if config.delayed:
+def _delayed_gain(config: ExperimentConfig, a, b) -> np.ndarray:
+    """K for a config with a delay bound: given, Algorithm 1's, or a delayed synthesis."""
+    n, m = b.shape
+    if config.gain:
+        return _given_gain(config, m, n)
+    if config.double_integrator:
+        return np.asarray(controller(config.region)[0]).reshape(1, 2)
+    from .delay import DelayRegion, synthesize_delayed
+
+    return synthesize_delayed(DelayRegion.of(config), a, b).gain
+
+
+def agent_law(config: ExperimentConfig, on_robots: bool = False) -> tuple[AgentLaw, np.ndarray]:
+    """
+    Return the law every agent node applies, and T, for ``config`` (no synthesis).
+
+    A config with an input delay is for agents on robots only (``on_robots``): the delay is the
+    robots'; T is then None (the certificate's is ``delayed_controller``'s).
+    """
+    if config.delayed and not on_robots:
         raise InputError(
-            "input_delay: only `simulate` models it; the agents apply u_k at t_k, and agents on "
-            "robots measure their delay instead of assuming one"
+            "input_delay: agents that integrate their own model apply u_k at t_k; a delay bound "
+            "is for `simulate` and for agents on robots (plant: external), which have one"
         )
+    if config.delayed:
+        a, b = config.system()
+        return AgentLaw(a, b, _delayed_gain(config, a, b), config.double_integrator), None
     a, b, gain, transform = resolve_controller(config, synthesize_missing=False)
     return AgentLaw(a, b, gain, config.double_integrator), transform

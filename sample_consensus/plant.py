@@ -94,11 +94,12 @@ class PlantNode(Node):
         self.commands.send(now, msg)
 
     def _integrate(self) -> None:
-        now = self.get_clock().now().nanoseconds
-        dt, self.last_ns = (now - self.last_ns) * 1e-9, now
-        msg = self.commands.at(now)
+        """Integrate from the last step to now under the command in force at the step's start."""
+        now, start = self.get_clock().now().nanoseconds, self.last_ns
+        dt, self.last_ns = (now - start) * 1e-9, now
+        msg = self.commands.at(start)   # causal: a command acts from the first step after it
         if (msg is not None and self.command_timeout_ns
-                and now - self.last_command_ns > self.command_timeout_ns + self.latency_ns):
+                and start - self.last_command_ns > self.command_timeout_ns + self.latency_ns):
             msg = None   # the commander fell silent: stand still (zero velocity or acceleration)
         if dt <= 0:
             return

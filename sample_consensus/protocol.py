@@ -385,6 +385,19 @@ def declare_experiment(node: Node) -> ExperimentConfig:
     return from_mapping(values)
 
 
+def seconds_of(node: Node):
+    """
+    Return the clock a node's protocol runs on, in seconds: ROS time under use_sim_time.
+
+    So that with a simulator publishing /clock (Gazebo) the pacing, the timeouts and the timing
+    of robots follow it; else the steady wall clock, which no clock change can make jump.
+    """
+    if node.get_parameter("use_sim_time").value:
+        clock = node.get_clock()
+        return lambda: clock.now().nanoseconds * 1e-9
+    return time.monotonic
+
+
 def declare_checked(node: Node, name: str, default, kind: type, minimum: float | None = None):
     """Declare a node parameter of one kind; an int is accepted for a float, as in the core."""
     value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -45,13 +44,14 @@ class SupervisorNode(Node):
 
     def __init__(self, *, context=None, parameter_overrides=(), node_name: str = "supervisor"):
         super().__init__(node_name, context=context, parameter_overrides=list(parameter_overrides))
+        self.seconds = protocol.seconds_of(self)
         config = protocol.declare_experiment(self)
         paced = protocol.declare_checked(self, "paced", False, bool)
         self.out_dir = protocol.declare_checked(self, "out_dir", "", str)
         self.machine = SupervisorMachine(
             config,
             name=self.get_fully_qualified_name(),
-            now=time.monotonic(),
+            now=self.seconds(),
             paced=paced,
             time_scale=protocol.declare_checked(self, "time_scale", 1.0, float, minimum=0.0),
             start_timeout=protocol.declare_checked(
@@ -143,15 +143,14 @@ class SupervisorNode(Node):
 
     def _tick(self) -> None:
         if self.machine.phase != Phase.WAITING:
-            self._apply(self.machine.on_tick(time.monotonic()))
+            self._apply(self.machine.on_tick(self.seconds()))
             return
         self._apply(
             self.machine.on_tick(
-                time.monotonic(),
+                self.seconds(),
                 self.sample_publisher.get_subscription_count(),
                 self.topology_publisher.get_subscription_count(),
                 self.state_subscription.get_publisher_count(),
-                clock_ns=self.get_clock().now().nanoseconds,
             )
         )
         if self.machine.phase == Phase.RUNNING:
@@ -171,7 +170,7 @@ class SupervisorNode(Node):
                     msg.message,
                     level,
                     protocol.status_values(msg),
-                    time.monotonic(),
+                    self.seconds(),
                     node=msg.hardware_id,
                 )
             )
@@ -193,7 +192,7 @@ class SupervisorNode(Node):
         except InputError as error:
             self._apply(self.machine.on_malformed_state(str(error)))
             return
-        self._apply(self.machine.on_state(index, stamp_ns, values, time.monotonic()))
+        self._apply(self.machine.on_state(index, stamp_ns, values, self.seconds()))
 
     # --- outputs ------------------------------------------------------------------------------
 
@@ -203,7 +202,7 @@ class SupervisorNode(Node):
         np.savez_compressed(out / "trajectories.npz", **self.trajectories())
 
     def destroy_node(self):
-        self._apply(self.machine.interrupt(time.monotonic()))
+        self._apply(self.machine.interrupt(self.seconds()))
         return super().destroy_node()
 
 

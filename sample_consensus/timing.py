@@ -1,12 +1,12 @@
 """
-When agents on robots really sampled and commanded, against the schedule's instants (no ROS).
+When agents on robots really sampled and commanded, against the schedule (no ROS).
 
 An agent on a robot samples its odometry when sample k reaches it and sends its command once
-its neighbours' states are in. Both instants are read on the node's clock (ROS time), as is the
-run's origin (t_0, in the run status), so on one host, or on hosts whose clocks are
-synchronised, sampling jitter is sampled - (origin + t_k * time_scale) and the command delay is
-command - sampled: the input delay tau_k of the delayed model (delay.py), not counting the
-robot's own actuation latency.
+its neighbours' states are in; both instants are read on its node's clock. The certificate is
+about what the robots had, not what was scheduled: the intervals H_k between an agent's own
+sampling instants (against h_k times the time scale: the sampling jitter) and the command delay
+from its sampling to its command (the input delay tau_k of the delayed model, delay.py, not
+counting the robot's own actuation latency). Neither needs clocks synchronised across hosts.
 """
 
 from __future__ import annotations
@@ -28,28 +28,35 @@ def _spread(values: np.ndarray) -> dict:
     return {"p50": float(p50), "p99": float(p99), "max": float(values.max())}
 
 
-def timing_summary(records, origin_ns: int, stamps_ns, time_scale: float,
-                   certified_delay: float = 0.0) -> dict:
+def timing_summary(records, stamps_ns, time_scale: float, config) -> dict:
     """
-    Sum up ``records`` of (agent, k, sampled ns, command ns) against the run's origin.
+    Sum up ``records`` of (agent, k, sampled ns, command ns) against the schedule.
 
-    A command of None (the agent stopped before it) counts for the jitter only. The certified
-    delay is the input_delay bound of the run's certificate (0 for the paper's, which assumes u_k
-    applied at t_k).
+    A command of None (the agent stopped before it) counts for the jitter only. The certificate
+    holds for the run only if every command delay is within the config's input_delay bound (0
+    for the paper's, which assumes u_k applied at t_k) and every interval an agent really had,
+    in schedule seconds, within [h_min, hmax).
     """
-    rows = [(k, sampled, command) for _, k, sampled, command in records
-            if 0 <= k < len(stamps_ns)]
-    nominal = np.array([origin_ns + stamps_ns[k] * time_scale for k, _, _ in rows], float)
-    sampled = np.array([s for _, s, _ in rows], float)
-    delays = np.array([c - s for _, s, c in rows if c is not None], float) * 1e-9
-    jitter = (sampled - nominal) * 1e-9
-    longest = float(delays.max()) if delays.size else None
+    rows = {(agent, k): (sampled, command) for agent, k, sampled, command in records
+            if 0 <= k < len(stamps_ns)}
+    delays = np.array([c - s for s, c in rows.values() if c is not None], float) * 1e-9
+    pairs = [(k, rows[agent, k + 1][0] - s) for (agent, k), (s, _) in rows.items()
+             if (agent, k + 1) in rows]
+    had = np.array([interval for _, interval in pairs], float) * 1e-9          # wall s
+    scheduled = np.array([stamps_ns[k + 1] - stamps_ns[k] for k, _ in pairs], float) * 1e-9
+    intervals = had / (time_scale or 1.0)                                     # schedule s
+    bound = config.delay_bounds[1]
     return {
         "records": len(rows),
-        "sampling_jitter_s": _spread(jitter),
+        "sampling_jitter_s": _spread(np.abs(had - scheduled * time_scale)),
         "command_delay_s": _spread(delays),
-        "certified_input_delay_s": certified_delay,
-        "delay_within_certificate": None if longest is None else longest <= certified_delay,
+        "interval_s": {"min": float(intervals.min()) if intervals.size else None,
+                       "max": float(intervals.max()) if intervals.size else None},
+        "certified_input_delay_s": bound,
+        "delay_within_certificate": bool(delays.max() <= bound) if delays.size else None,
+        "intervals_within_region": (
+            bool(intervals.min() >= config.h_min and intervals.max() < config.hmax)
+            if intervals.size else None),
     }
 
 

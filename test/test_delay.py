@@ -218,9 +218,11 @@ def test_bad_delay_settings_are_refused(changes, message):
         _config(**changes)
 
 
-def test_the_nodes_refuse_a_delay_they_do_not_model():
-    with pytest.raises(InputError, match="input_delay: only `simulate`"):
+def test_agents_with_their_own_model_refuse_a_delay_they_do_not_model():
+    with pytest.raises(InputError, match="input_delay: agents that integrate their own model"):
         agent_law(_config(h_min=0.2, input_delay=0.01))
+    law, transform = agent_law(_config(h_min=0.2, input_delay=0.01), on_robots=True)
+    assert transform is None and law.gain.shape == (1, 2)   # the robots have the delay
 
 
 def test_certify_cli_prints_todays_keys_and_the_delay(capsys):

@@ -14,7 +14,9 @@ import rclpy
 import yaml
 from geometry_msgs.msg import AccelStamped, TwistStamped
 from nav_msgs.msg import Odometry
+from builtin_interfaces.msg import Time
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 
 from sample_consensus.agent import host_agents
 from sample_consensus.analysis import analyze
@@ -40,12 +42,13 @@ def team_config(**overrides):
 
 
 def run_team(config, drive="double_integrator", command="accel", timeout=40.0, agent=(),
-             plant=(), guests=None, until=None):
+             plant=(), guests=None, until=None, every=(), watch_plants=None):
     """
     Run a paced supervisor, one plant and one external agent per robot in ``/robot_<i>``.
 
     The robots start at rest where the config puts the agents (a unicycle's hand point there,
-    heading 0). ``until(supervisor)`` ends the run early. The agents are destroyed first (as
+    heading 0). ``every`` are parameters of every node; ``watch_plants(plants)`` runs before the
+    spin. ``until(supervisor)`` ends the run early. The agents are destroyed first (as
     when a process ends) and the rest spun 0.5 s more, so their last word reaches the robots.
     Returns (supervisor, plants, agent nodes).
     """
@@ -55,7 +58,7 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
     try:
         overrides = experiment_overrides(config)
         supervisor = SupervisorNode(context=context, parameter_overrides=[
-            *overrides, Parameter("paced", value=True)])
+            *overrides, Parameter("paced", value=True), *every])
         nodes.append(supervisor)
         position, _ = initial_state(config)
         for i in range(config.agents):
@@ -63,16 +66,19 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
             plants.append(PlantNode(context=context, namespace=f"/robot_{i}", parameter_overrides=[
                 Parameter("drive", value=drive), Parameter("command", value=command),
                 Parameter("rate", value=RATE),
-                Parameter("initial_pose", value=[float(axle[0]), float(axle[1]), 0.0]), *plant]))
+                Parameter("initial_pose", value=[float(axle[0]), float(axle[1]), 0.0]), *plant,
+                *every]))
             host, nodes_of_agent = host_agents([i], context, [
                 *overrides, Parameter("plant", value="external"), Parameter("drive", value=drive),
                 Parameter("command", value=command), Parameter("hand_offset", value=OFFSET),
-                *agent], namespace=f"/robot_{i}")
+                *agent, *every], namespace=f"/robot_{i}")
             agents += nodes_of_agent
             team += [host, *nodes_of_agent]
             nodes += [plants[-1]]
         if guests is not None:
             nodes += guests(context)
+        if watch_plants is not None:
+            watch_plants(plants)
         deadline = time.monotonic() + timeout
         run_nodes([*nodes, *team], context,
                   lambda: (until or (lambda s: s.done))(supervisor) or time.monotonic() > deadline)
@@ -89,21 +95,44 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
         rclpy.try_shutdown(context=context)
 
 
+def switches_of(plant) -> list:
+    """
+    Log when a plant's acceleration command changed value: (ns it acts from, (ax, ay, az)).
+
+    The plant integrates each step under the command in force at the step's start, which it
+    asks ``commands.at`` for: a new value acts from that instant on.
+    """
+    log, previous = [], [(0.0, 0.0, 0.0)]
+    take = plant.commands.at
+
+    def at(start_ns):
+        msg = take(start_ns)
+        value = (0.0, 0.0, 0.0) if msg is None else (
+            msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z)
+        if value != previous[0]:
+            log.append((start_ns, value))
+            previous[0] = value
+        return msg
+    plant.commands.at = at
+    return log
+
+
 def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predicts():
     """
-    Every measured sample is the exact step of the sampled law, up to what timing explains.
+    Every measured sample is the exact step of the sampled law over the time the robot had.
 
-    Robot i's input changes from u_(k-1) to u_k not at its sampling instant s_k but d later: its
-    command delay (measured, on /consensus/timing) plus at most two integration periods of the
-    plant (one for the command to be taken, one for delivery within the process). Its interval
-    is H = s_(k+1) - s_k (measured), not h_k. Integrating exactly over [s_k, s_(k+1)]:
-    p = p_k + v_k H + u_k H^2 / 2 + (u_(k-1) - u_k)(d H - d^2 / 2), v = v_k + u_k H +
-    (u_(k-1) - u_k) d. The odometry is exact (no noise) and advanced to s_k by the agent under
-    the input in force, so only the unknown part of d (2 / RATE at most) is left: the residual
-    against this formula with d = the command delay is at most |u_(k-1) - u_k| (2 / RATE) (H + 1).
+    Robot i samples at s_k (on /consensus/timing); its input changes from u_(k-1) to u_k at
+    s_k + d: its command delay plus the time the plant took to apply the command, measured on the
+    plant (the step it first integrated it in). Integrating exactly over [s_k, s_(k+1)],
+    H = s_(k+1) - s_k: p = p_k + v_k H + u_k H^2 / 2 + (u_(k-1) - u_k)(d H - d^2 / 2),
+    v = v_k + u_k H + (u_(k-1) - u_k) d. The odometry is exact (no noise) and the agent advances
+    it to s_k under the input in force, so the sampled states must agree to rounding (1e-9 m).
+    The paper's model has d = 0 and H = h_k: the team still reaches consensus.
     """
     config = team_config()
-    supervisor, _, _ = run_team(config)
+    logs = []
+    supervisor, _, _ = run_team(config, watch_plants=lambda plants: logs.extend(
+        switches_of(plant) for plant in plants))
     report = supervisor.report
     assert report["outcome"] == "finished", report["reason"]
     got = supervisor.trajectories()
@@ -113,7 +142,7 @@ def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predi
 
     gain, _ = controller(config.region)
     schedule = draw_schedule(config)
-    sampled = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
+    sampled = {(i, k): s for i, k, s, _ in supervisor.machine.timing}
     assert len(sampled) == config.agents * (config.steps + 1)
     previous = np.zeros((config.agents, config.dimensions))
     checked = 0
@@ -121,16 +150,18 @@ def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predi
         rows = laplacian(schedule.weights[schedule.topology_index[k]])
         u = -(rows @ (gain[0] * p[k] + gain[1] * v[k]))
         for i in range(config.agents):
-            s, command = sampled[i, k]
-            big_h = (sampled[i, k + 1][0] - s) * 1e-9
-            d = (command - s) * 1e-9
+            s = sampled[i, k]
+            big_h = (sampled[i, k + 1] - s) * 1e-9
+            acted = [t for t, value in logs[i]
+                     if s <= t and np.allclose(value[:2], u[i], rtol=0, atol=1e-12)]
+            d = (acted[0] - s) * 1e-9 if acted else 0.0   # none: u_k equals u_(k-1)
             du = previous[i] - u[i]
+            assert acted or np.allclose(du, 0.0), (k, i)
             expected_p = p[k, i] + v[k, i] * big_h + u[i] * big_h ** 2 / 2 + du * (
                 d * big_h - d * d / 2)
             expected_v = v[k, i] + u[i] * big_h + du * d
-            bound = np.abs(du) * (2 / RATE) * (big_h + 1) + 1e-9
-            assert np.all(np.abs(p[k + 1, i] - expected_p) <= bound), (k, i)
-            assert np.all(np.abs(v[k + 1, i] - expected_v) <= bound), (k, i)
+            np.testing.assert_allclose(p[k + 1, i], expected_p, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(v[k + 1, i], expected_v, rtol=0, atol=1e-9)
             checked += 1
         previous = u
     assert checked == config.agents * config.steps
@@ -259,3 +290,97 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
             >= summary["timing"]["command_delay_s"]["max"])
     assert recorded["timing"]["sampling_jitter_s"]["p50"] == pytest.approx(
         summary["timing"]["sampling_jitter_s"]["p50"], abs=5e-3)
+
+
+def test_with_a_certified_delay_bound_v_is_of_x_and_the_input_held_before():
+    """
+    A config with input_delay: the supervisor's V is of z_k = [x_k; u_(k-1)], in the delayed T.
+
+    Recomputed here from the sampled states alone: u_(k-1) = -L_(k-1) (k_p p + k_v v)_(k-1),
+    u_(-1) = 0, V = sqrt(sum_i |T^-1 (z_i - mean z)|^2) with the certificate's T.
+    """
+    config = team_config(steps=20, h_min=0.2, input_delay=[0.0, 0.04])
+    supervisor, _, _ = run_team(config)
+    report = supervisor.report
+    assert report["outcome"] == "finished", report["reason"]
+    transform = np.array(report["T"])
+    assert transform.shape == (3, 3)
+    got = supervisor.trajectories()
+    p, v = got["position"][0], got["velocity"][0]
+    gain, _ = controller(config.region)
+    schedule = draw_schedule(config)
+    held = np.zeros_like(p[0])
+    expected = []
+    for k in range(config.steps + 1):
+        z = np.stack([p[k], v[k], held], axis=-1)
+        e = (z - z.mean(axis=0)) @ np.linalg.inv(transform).T
+        expected.append(np.sqrt((e * e).sum()))
+        if k < config.steps:
+            rows = laplacian(schedule.weights[schedule.topology_index[k]])
+            held = -(rows @ (gain[0] * p[k] + gain[1] * v[k]))
+    np.testing.assert_allclose(got["lyapunov"][0], expected, rtol=1e-9)
+    assert report["timing"]["certified_input_delay_s"] == 0.04
+    assert report["timing"]["interval_s"]["min"] >= 0.2 - 0.01   # intervals drawn from [0.2, 0.4)
+
+
+def test_run_refuses_a_robot_team_whose_delay_bound_the_gain_does_not_certify(tmp_path):
+    """h_min = tau_max certifies no delay (test_delay.py): refused in one line, nothing started."""
+    config = tmp_path / "robots.yaml"
+    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
+                  switch_every=10, steps=20, seed=2, h_min=0.04, input_delay=[0.0, 0.04])
+    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant", "simulated",
+         "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert "is not certified for delays up to 0.04 s with h_min 0.04 s" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()
+    without_robots = subprocess.run(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--out", str(out)],
+        capture_output=True, text=True, timeout=120)
+    assert without_robots.returncode == 2 and "agents on robots" in without_robots.stderr
+
+
+def test_under_sim_time_the_team_is_paced_by_clock_and_timed_in_it():
+    """
+    /clock runs 5 times the wall: the run takes its h_k in ROS time, a fraction of it in wall time.
+
+    The supervisor waits h_k of ROS time between samples, so its report (in ROS seconds) lasts
+    at least the sum of h_k; the wall time is far below it. The robots' intervals, on the agents'
+    clocks, are the h_k in ROS time too (the plants integrate on it).
+    """
+    config = team_config(steps=20, hmax=1.0)
+    # state_timeout is in ROS time too: 0.5 s of it is 0.1 s of a loaded executor's wall time
+    speed, period = 5.0, 0.005
+
+    def guests(context):
+        node = rclpy.create_node("simulator_clock", context=context)
+        publisher = node.create_publisher(Clock, "/clock", 10)
+        started = time.monotonic()
+
+        def tick():
+            elapsed = (time.monotonic() - started) * speed
+            publisher.publish(Clock(clock=Time(sec=100 + int(elapsed),
+                                               nanosec=int(elapsed % 1 * 1e9))))
+        node.create_timer(period, tick)
+        return [node]
+
+    running = []   # wall instants, within 0.1 s, while the run was on (its start needs discovery)
+
+    def until(supervisor):
+        if supervisor.machine.k >= 0 and not supervisor.done:
+            running.append(time.monotonic())
+        return supervisor.done
+
+    supervisor, _, _ = run_team(
+        config, guests=guests, every=[Parameter("use_sim_time", value=True)],
+        agent=[Parameter("state_timeout", value=2.0)], until=until, timeout=60.0)
+    wall = running[-1] - running[0] + 0.2
+    report = supervisor.report
+    assert report["outcome"] == "finished", report["reason"]
+    scheduled = float(draw_schedule(config).h_ns.sum()) * 1e-9
+    assert report["wall_time_s"] >= scheduled
+    assert wall < scheduled, (wall, scheduled)
+    intervals = report["timing"]["interval_s"]
+    assert intervals["min"] > 0 and intervals["max"] < config.hmax + 0.1 * speed

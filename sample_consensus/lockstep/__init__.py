@@ -124,9 +124,7 @@ class RunStatus:
     reason: str = ""
     #: drawn by the supervisor at its start: a latched status of another run is told apart by it
     run_id: str = ""
-    #: t_0 on the supervisor's clock (ROS time, ns), once running: robots are timed against it
-    origin_ns: int | None = None
-    #: wall (or ROS) seconds per schedule second once paced: t_k is due at origin + t_k * it
+    #: wall seconds per schedule second when paced: robots' intervals are timed against h_k * it
     time_scale: float = 1.0
 
     def values(self) -> dict[str, str]:
@@ -144,9 +142,7 @@ class RunStatus:
             values["reason"] = self.reason
         if self.run_id:
             values["run_id"] = self.run_id
-        if self.origin_ns is not None:
-            values["origin_ns"] = str(self.origin_ns)
-            values["time_scale"] = repr(self.time_scale)
+        values["time_scale"] = repr(self.time_scale)
         return values
 
     @classmethod
@@ -166,7 +162,6 @@ class RunStatus:
                 None if topologies is None else json.loads(topologies),
                 values.get("reason", ""),
                 values.get("run_id", "")[:64],
-                int(values["origin_ns"]) if "origin_ns" in values else None,
                 float(values.get("time_scale", 1.0)),
             )
         except (KeyError, ValueError, TypeError) as error:

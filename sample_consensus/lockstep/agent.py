@@ -64,7 +64,7 @@ class AgentMachine:
         self.agent_id = agent_id
         self.start_timeout = start_timeout
         self.supervisor_timeout = supervisor_timeout
-        self.law, _ = agent_law(config)
+        self.law, _ = agent_law(config, on_robots=external)
         self.layout = StateLayout.of(config)
         self.state = initial_model_state(config, self.layout.states)[agent_id]   # (dimensions, n)
         self.held_input = np.zeros((config.dimensions, self.layout.inputs))

@@ -20,14 +20,14 @@ import numpy as np
 
 from .. import __version__
 from ..certificate import certify
-from ..controller import agent_law
+from ..controller import agent_law, delayed_controller
 from ..dynamics import seconds
 from ..errors import InputError
 from ..schedule import draw_schedule
 from ..simulate import SimulationResult, state_disagreement, state_lyapunov
 from ..state_layout import StateLayout
 from ..timing import MAX_RECORDS, timing_summary
-from ..topology import nonzero_spectrum, random_topologies, validate_topology
+from ..topology import laplacian, nonzero_spectrum, random_topologies, validate_topology
 from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, RUN_STATUS_TOPIC,
                SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock,
                Drop, Ended, Level, Log, Phase, Progress, PublishRunStatus, PublishSample,
@@ -68,11 +68,18 @@ class SupervisorMachine:
             on_agent_loss,
         )
         self.observers = list(observers)
-        law, self.transform = agent_law(config)
+        # a delay bound is the robots' (internal agents refuse one): V is then of z = [x; u_(k-1)]
+        self.law, self.transform = agent_law(config, on_robots=config.delayed)
+        law = self.law
         self.gain = law.gain[0] if law.double_integrator else law.gain
-        self.certificate = _certificate(law, self.transform, config.region)
+        if config.delayed:
+            *_, self.transform, self.certificate = delayed_controller(config)
+        else:
+            self.certificate = _certificate(law, self.transform, config.region)
         if not self.certificate.certified:
-            raise InputError(f"gain {self.gain.tolist()} is not certified for {config.region}")
+            raise InputError(f"gain {self.gain.tolist()} is not certified for {config.region}"
+                             + (f" with input delays up to {config.delay_bounds[1]} s and "
+                                f"h_min {config.h_min} s" if config.delayed else ""))
         self.layout = StateLayout.of(config)
         self.file_topologies = config.topologies_from_file()
         self.schedule = draw_schedule(config, file_topologies=self.file_topologies)
@@ -106,8 +113,8 @@ class SupervisorMachine:
         self.last_heard = np.zeros(n)  # awake time of each agent's last message
         self._deaf = False                                   # no agent heard for a whole timeout
         self._started_wall: float | None = None
-        self.origin_ns: int | None = None                  # t_0 on the node's clock (ROS time)
         self.timing: list[tuple] = []                        # (agent, k, sampled ns, command ns)
+        self._inputs: np.ndarray | None = None               # u_k of the last complete sample
         self._published_wall = now
         self._published_awake = 0.0
         self._last_progress = -np.inf
@@ -130,7 +137,6 @@ class SupervisorMachine:
                 topologies,
                 reason,
                 self.run_id,
-                self.origin_ns,
                 self.time_scale,
             ),
             level,
@@ -147,18 +153,13 @@ class SupervisorMachine:
     # --- events -----------------------------------------------------------------------------
 
     def on_tick(self, now: float, sample_readers: int = 0, topology_readers: int = 0,
-                state_writers: int = 0, clock_ns: int | None = None) -> list:
-        """
-        Run the periodic check; while waiting, with the match counts of our endpoints.
-
-        ``clock_ns`` is the node's clock (ROS time) now: at the start it becomes the run's origin,
-        the instant of t_0 against which robots' sampling and commands are timed.
-        """
+                state_writers: int = 0) -> list:
+        """Run the periodic check; while waiting, with the match counts of our endpoints."""
         self.clock.tick(now)
         if self.phase == Phase.WAITING:
             expected = {agent_name(i) for i in range(self.config.agents)}
             if self._everyone_matched(expected, sample_readers, topology_readers, state_writers):
-                return self._start(now, clock_ns)
+                return self._start(now)
             if self.clock.awake > self.start_timeout:
                 missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
                 silent = [name for name in missing if name not in self.heard_names]
@@ -325,8 +326,8 @@ class SupervisorMachine:
             and state_writers >= len(expected)
         )
 
-    def _start(self, now: float, clock_ns: int | None = None) -> list:
-        self._started_wall, self.origin_ns = now, clock_ns
+    def _start(self, now: float) -> list:
+        self._started_wall = now
         self.phase = Phase.RUNNING
         return [
             Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
@@ -362,30 +363,38 @@ class SupervisorMachine:
         team = self.active
         self.completed = k + 1
         self.disagreement.append(float(state_disagreement(self.state[k, team])))
-        self.lyapunov.append(float(state_lyapunov(self.state[k, team], self.transform)))
+        self.lyapunov.append(float(state_lyapunov(self._lyapunov_state(k)[team], self.transform)))
         actions = self._progress(k, now)
         if k == self.config.steps or self.disagreement[-1] < self.config.tolerance:
             return actions + self._finish(now, Phase.FINISHED, "")
         return actions + self._maybe_publish_next(now)
 
+    def _lyapunov_state(self, k: int) -> np.ndarray:
+        """
+        Return what V is of at sample k: x_k, or with a delay bound z_k = [x_k; u_(k-1)].
+
+        u_(k-1) is the law on x_(k-1) and the topology then in force, as every agent computed
+        it (recomputed here: the agents' held inputs need not travel).
+        """
+        if not self.config.delayed:
+            return self.state[k]
+        held = self._inputs if self._inputs is not None else np.zeros(
+            (self.config.agents, self.config.dimensions, self.layout.inputs))
+        self._inputs = self.law.input(laplacian(self.in_force),
+                                      np.nan_to_num(self.state[k]))   # a dropped agent's: none
+        return np.concatenate([self.state[k], held], axis=-1)
+
     def _maybe_publish_next(self, now: float) -> list:
         k = self.k
         if k < 0 or not self._complete(k) or len(self.disagreement) <= k:
             return []
-        if self.paced and now < self._due(k + 1):
+        if (
+            self.paced
+            and now - self._published_wall
+            < float(seconds(self.schedule.h_ns[k])) * self.time_scale
+        ):
             return []
         return self._publish_sample(k + 1, now)
-
-    def _due(self, k: int) -> float:
-        """
-        When paced, sample k is due at t_k times the time scale after the start.
-
-        On the schedule, not h_k after the previous one: late publishing does not accumulate (a
-        robot's sampling instants stay t_k), and a late sample's successor is not sent sooner than
-        h_min after it.
-        """
-        scheduled = self._started_wall + float(seconds(self.stamps_ns[k])) * self.time_scale
-        return max(scheduled, self._published_wall + self.config.h_min * self.time_scale)
 
     # --- losing an agent --------------------------------------------------------------------
 
@@ -602,9 +611,8 @@ class SupervisorMachine:
             "dropped_messages": dict(self.dropped),
             "agent_drops": dict(self.agent_reports),
             "paced": self.paced,
-            **({"timing": timing_summary(self.timing, self.origin_ns, self.stamps_ns,
-                                         self.time_scale)}
-               if self.timing and self.origin_ns is not None else {}),
+            **({"timing": timing_summary(self.timing, self.stamps_ns, self.time_scale,
+                                         self.config)} if self.timing else {}),
             "version": __version__,
             "agent_nodes": {agent_name(i): node for i, node in sorted(self.agent_nodes.items())},
         }
