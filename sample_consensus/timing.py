@@ -32,13 +32,16 @@ def timing_summary(records, stamps_ns, time_scale: float, config) -> dict:
     """
     Sum up ``records`` of (agent, k, sampled ns, command ns) against the schedule.
 
-    A command of None (the agent stopped before it) counts for the jitter only. The certificate
+    A command of None (the agent stopped before it) counts for the jitter only; a second record
+    of an agent and sample (a replay) changes nothing. The certificate
     holds for the run only if every command delay is within the config's input_delay bound (0
     for the paper's, which assumes u_k applied at t_k) and every interval an agent really had,
     in schedule seconds, within [h_min, hmax).
     """
-    rows = {(agent, k): (sampled, command) for agent, k, sampled, command in records
-            if 0 <= k < len(stamps_ns)}
+    rows: dict = {}
+    for agent, k, sampled, command in records:   # the first of each agent and sample counts
+        if 0 <= k < len(stamps_ns):
+            rows.setdefault((agent, k), (sampled, command))
     delays = np.array([c - s for s, c in rows.values() if c is not None], float) * 1e-9
     pairs = [(k, rows[agent, k + 1][0] - s) for (agent, k), (s, _) in rows.items()
              if (agent, k + 1) in rows]
@@ -72,6 +75,8 @@ def decode_timing(name: str, message: str, values: dict, agents: int) -> tuple:
         command = int(values["command_ns"][:20]) if "command_ns" in values else None
     except (KeyError, ValueError) as error:
         raise InputError(f"timing of {name[:40]!r}: {type(error).__name__}") from None
-    if index is None or message != "timing" or k < 0:
+    instants = [sampled] + ([] if command is None else [command])
+    if index is None or message != "timing" or k < 0 or not all(
+            0 <= t < 2 ** 63 for t in instants):
         raise InputError(f"timing of {name[:40]!r}: not an agent's timing")
     return index, k, sampled, command
