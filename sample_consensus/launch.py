@@ -194,19 +194,23 @@ def _start(children: list[Child], name: str, argv: list[str], env: dict, logs: P
 
 
 def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
-    """End every child still running, by PID: SIGINT, SIGTERM, then SIGKILL. Returns the killed."""
+    """
+    End every child still running, by PID: SIGINT, SIGTERM, then SIGKILL. Returns the killed.
+
+    Before SIGKILL a child gets SIGUSR1: the node entry points dump every thread's Python stack
+    to their log on it (faulthandler, even from inside a native call), so a hang says where.
+    """
     killed = []
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         alive = [c for c in children if c.process.poll() is None]
         if not alive:
             break
-        for child in alive:
-            try:
-                os.kill(child.process.pid, sig)
-            except ProcessLookupError:
-                pass
-            if sig == signal.SIGKILL:
-                killed.append(child.name)
+        if sig == signal.SIGKILL:
+            _signal_all(alive, signal.SIGUSR1)
+            time.sleep(0.5)
+        _signal_all(alive, sig)
+        if sig == signal.SIGKILL:
+            killed += [child.name for child in alive]
         deadline = time.monotonic() + grace
         for child in alive:
             try:
@@ -214,6 +218,14 @@ def stop_children(children: list[Child], grace: float = 5.0) -> list[str]:
             except subprocess.TimeoutExpired:
                 pass
     return killed
+
+
+def _signal_all(children: list[Child], sig) -> None:
+    for child in children:
+        try:
+            os.kill(child.process.pid, sig)
+        except ProcessLookupError:
+            pass
 
 
 def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:

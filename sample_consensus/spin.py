@@ -60,31 +60,64 @@ def node_main(prog: str, argv, build) -> int:
     The signals only set a flag that ends the spin loop: no exception lands inside a callback
     half-way through (a recorder's bag stays consistent, a supervisor writes its report).
     """
+    import faulthandler
     import signal
 
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # the launcher's "where are you?"
     stop = []
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda number, frame: stop.append(number))
     context = rclpy.Context()
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
+    status = [1]
     try:
         nodes, done, outcome = build(context)
         run_nodes(nodes, context, lambda: bool(stop) or done())
-        return 130 if stop else outcome()
+        status[0] = 130 if stop else outcome()
     except InputError as error:
         print(f"{prog}: error: {error}", file=sys.stderr)
-        return 2
+        status[0] = 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
+        status[0] = 130
     finally:
+        watchdog = _shutdown_watchdog(prog, status)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        watchdog.cancel()
         # Done: a signal now (ros2 launch ending a finished agent) must not turn the outcome into
         # a death by signal, which it would once Python's finalization restores SIGINT's default.
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
+    return status[0]
+
+
+#: s the nodes and the context may take to be destroyed before the process ends without them.
+SHUTDOWN_TIMEOUT = 5.0
+
+
+def _shutdown_watchdog(prog: str, status: list):
+    """
+    End the process with ``status`` if destroying its nodes hangs, saying where it hung.
+
+    A signal cannot end it then (the handlers only set a flag, and a native call does not return
+    to run them): without this the launcher had to SIGKILL it, and its log said nothing.
+    """
+    import faulthandler
+    import os
+    import threading
+
+    def hung() -> None:
+        print(f"{prog}: shutdown did not end within {SHUTDOWN_TIMEOUT:.0f} s; ending without it. "
+              "Where it hung:", file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(all_threads=True)
+        os._exit(status[0])
+
+    watchdog = threading.Timer(SHUTDOWN_TIMEOUT, hung)
+    watchdog.daemon = True
+    watchdog.start()
+    return watchdog

@@ -142,3 +142,41 @@ def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, mo
         signal.signal(signal.SIGINT, previous)
         stop_children(children, grace=2.0)
     assert children[0].process.poll() is not None
+
+
+def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_path):
+    """The launcher's SIGUSR1 before SIGKILL makes a hung node's log hold its stack."""
+    hung = ("import faulthandler, signal, time\n"
+            "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+            "for s in (signal.SIGINT, signal.SIGTERM): signal.signal(s, signal.SIG_IGN)\n"
+            "print('started', flush=True)\n"
+            "def stuck_in_cleanup():\n"
+            "    time.sleep(600)\n"
+            "stuck_in_cleanup()\n")
+    children: list[Child] = []
+    try:
+        child = _start(children, "hung", [sys.executable, "-c", hung], dict(os.environ), tmp_path)
+        deadline = time.monotonic() + 30
+        while "started" not in child.log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert stop_children(children, grace=0.5) == ["hung"]
+    finally:
+        for c in children:
+            if c.process.poll() is None:
+                c.process.kill()
+                c.process.wait(10)
+    assert "stuck_in_cleanup" in child.log.read_text()
+
+
+def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack():
+    script = ("import time\n"
+              "from sample_consensus.spin import _shutdown_watchdog\n"
+              "_shutdown_watchdog('agent', [3])\n"
+              "def destroying_the_nodes():\n"
+              "    time.sleep(600)\n"
+              "destroying_the_nodes()\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 3
+    assert "agent: shutdown did not end within 5 s" in result.stderr
+    assert "destroying_the_nodes" in result.stderr
