@@ -9,25 +9,41 @@ import rclpy
 
 from .errors import InputError
 
+#: s of one spin of the executor between checks of whether to end.
+SLICE = 0.1
+
 
 def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
     """
     Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, in 0.1 s slices.
 
     The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
-    a timeout it ignores SIGTERM; short slices keep the process responsive to signals.
+    a timeout it ignores SIGTERM; short slices keep the process responsive to signals. Its
+    timeout counts only once its queue is empty: a process with more work than it can do would
+    never return from a slice, so a steady-clock timer among the events ends each one.
     """
+    from rclpy.clock import Clock, ClockType
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
 
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
-    never = Future()  # events are handled inside the executor; done() is checked every slice
+    slice_end = Future()
+
+    def end_slice():
+        if not slice_end.done():
+            slice_end.set_result(None)
+
+    steady = Clock(clock_type=ClockType.STEADY_TIME)
+    timer = nodes[0].create_timer(SLICE, end_slice, clock=steady) if nodes else None
     try:
         while context.ok() and not done():
-            executor.spin_until_future_complete(never, timeout_sec=0.1)
+            executor.spin_until_future_complete(slice_end, timeout_sec=SLICE)
+            slice_end = Future()
     finally:
+        if timer is not None:
+            nodes[0].destroy_timer(timer)
         executor.shutdown()
 
 
