@@ -16,7 +16,7 @@ import numpy as np
 from sample_consensus.cli import timing_line
 from sample_consensus.config import load_config
 from sample_consensus.design import controller
-from sample_consensus.launch import RunOptions, robot_of, run
+from sample_consensus.launch import RunOptions, robot_kind, run
 from sample_consensus.plots import robots_figure
 from sample_consensus.simulate import simulate
 
@@ -31,7 +31,7 @@ def main() -> int:
         measured = dict(np.load(Path(folder) / "trajectories.npz"))
     gain, transform = controller(config.region)
     ideal = simulate(config, gain, transform, runs=1, save_trajectories=True)
-    kinds = [f"{robot_of(config, KINDS, i)[0]}, {KINDS[i % len(KINDS)]}"
+    kinds = [f"{robot_kind(KINDS, i)[0]}, {KINDS[i % len(KINDS)]}"
              for i in range(config.agents)]
     path = REPO / "docs" / "figures" / "robots.png"
     robots_figure(measured, ideal, kinds, path)

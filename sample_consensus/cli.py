@@ -510,14 +510,20 @@ def _agents_here(args, config) -> tuple[list[int], bool]:
     return list(range(config.agents)), True
 
 
+#: `run --plant simulated`'s robots, cycled over the agents
+DEFAULT_ROBOTS = "accel,velocity,unicycle"
+
+
 def _robots(args) -> tuple:
     """Return the kinds of simulated robots `run --plant simulated --robots ...` asks for."""
     from .errors import brief
     from .robots import ROBOT_KINDS
 
     if args.plant == "internal":
+        if args.robots is not None:
+            raise InputError("--robots: only with --plant simulated (the agents drive no robot)")
         return ()
-    kinds = tuple(args.robots.split(","))
+    kinds = tuple((args.robots or DEFAULT_ROBOTS).split(","))
     unknown = [kind for kind in kinds if kind not in ROBOT_KINDS]
     if unknown:
         raise InputError(f"--robots: kinds of {', '.join(ROBOT_KINDS)} (got {brief(unknown)})")
@@ -869,9 +875,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=["internal", "simulated"], default="internal",
                    help="simulated: each agent drives a simulated robot (odom in, commands out) "
                         "in /robot_<i>, in real time")
-    p.add_argument("--robots", default="accel,velocity,unicycle", metavar="KINDS",
+    p.add_argument("--robots", metavar="KINDS",
                    help="with --plant simulated, the robots cycled over the agents: accel "
-                        "(AccelStamped), velocity (TwistStamped), unicycle (hand point)")
+                        "(AccelStamped), velocity (TwistStamped), unicycle (hand point); "
+                        f"default {DEFAULT_ROBOTS}")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(

@@ -39,11 +39,7 @@ class Child:
     process: subprocess.Popen
     log: Path
     agent_ids: tuple = ()
-
-    @property
-    def robot(self) -> bool:
-        """Say whether this is a simulated robot: it runs until ended, after its agent."""
-        return self.name.startswith("plant_")
+    robot: bool = False   # simulated robots: they run until ended, after their agents
 
     def tail(self, lines: int = 5) -> str:
         try:
@@ -167,7 +163,7 @@ def _parameters(**values) -> list[str]:
 
 
 def _start(children: list[Child], name: str, argv: list[str], env: dict, logs: Path,
-           stdout=None, agent_ids=()) -> Child:
+           stdout=None, agent_ids=(), robot: bool = False) -> Child:
     """
     Start a child and record it in ``children``, a Ctrl-C or SIGTERM held back meanwhile.
 
@@ -183,7 +179,7 @@ def _start(children: list[Child], name: str, argv: list[str], env: dict, logs: P
         with open(log, "wb") as stream:
             process = subprocess.Popen(argv, env=env, stdout=stdout or stream, stderr=stream,
                                        stdin=subprocess.DEVNULL, start_new_session=True)
-        child = Child(name, process, log, tuple(agent_ids))
+        child = Child(name, process, log, tuple(agent_ids), robot)
         children.append(child)
     finally:
         for signum, handler in previous.items():
@@ -414,12 +410,14 @@ def _run_once(
                                       args=(supervisor.process.stdout, options.progress),
                                       daemon=True)
             reader.start()
+        if options.robots:
+            _start_plants(children, config, options, python, env, logs)
         for ids in groups:
             name = f"agents_{ids[0]}-{ids[-1]}" if len(ids) > 1 else f"agent_{ids[0]}"
             placed = (["-r", f"__ns:={agent_namespace(options.namespace, ids[0])}"]
                       if options.namespace else [])
             if options.robots:
-                placed = _start_robot(children, config, options, ids, python, env, logs)
+                placed = _robot_agent_arguments(options, ids)
             _start(children, name,
                    [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
                     *_parameters(supervisor_timeout=float(options.supervisor_timeout)), *placed,
@@ -456,24 +454,48 @@ def _run_once(
     return summary, failure
 
 
-def robot_of(config: ExperimentConfig, kinds, agent_id: int) -> tuple[str, str, list]:
-    """(drive, command, initial pose [x, y, yaw]) of agent ``agent_id``'s simulated robot."""
-    drive, command = ROBOT_KINDS[kinds[agent_id % len(kinds)]]
-    position = initial_state(config)[0][agent_id]
+def robot_kind(kinds, agent_id: int) -> tuple[str, str]:
+    """(drive, command) of agent ``agent_id``'s robot: ``kinds`` (ROBOT_KINDS keys) in turn."""
+    return ROBOT_KINDS[kinds[agent_id % len(kinds)]]
+
+
+def robot_of(kinds, agent_id: int, position) -> tuple[str, str, list]:
+    """(drive, command, initial pose [x, y, yaw]) of agent ``agent_id``'s robot at ``position``."""
+    drive, command = robot_kind(kinds, agent_id)
     # a unicycle's hand point, not its axle, starts where the config puts the agent (heading 0)
     axle = hand_point(position, 0.0, -HAND_OFFSET if drive == "unicycle" else 0.0)
     return drive, command, [float(axle[0]), float(axle[1]), 0.0]
 
 
-def _start_robot(children, config, options, ids, python, env, logs) -> list[str]:
-    """Start agent ``ids[0]``'s simulated robot in /robot_<i>; its agent's extra ROS args."""
+def _start_plants(children, config, options, python, env, logs) -> None:
+    """
+    Start every agent's simulated robot, each in /robot_<i>, in one process (as one simulator).
+
+    Each robot's parameters go in a parameter file, a section per robot node.
+    """
+    positions = initial_state(config)[0]
+    sections = {}
+    for agent_id in range(config.agents):
+        drive, command, pose = robot_of(options.robots, agent_id, positions[agent_id])
+        sections[f"{robot_namespace(agent_id)}/plant"] = {"ros__parameters": {
+            "drive": drive, "command": command, "initial_pose": pose}}
+    parameters = logs / "plants.yaml"
+    parameters.write_text(yaml.safe_dump(sections))
+    _start(children, "plants",
+           [*python, "sample_consensus.plant", "--robots",
+            ",".join(robot_namespace(i) for i in range(config.agents)),
+            "--ros-args", "--params-file", str(parameters)], env, logs, robot=True)
+
+
+def robot_namespace(agent_id: int) -> str:
+    return f"/robot_{agent_id}"
+
+
+def _robot_agent_arguments(options, ids) -> list[str]:
+    """The ROS arguments that put agent ``ids[0]`` in its robot's namespace, driving it."""
     (agent_id,) = ids
-    drive, command, pose = robot_of(config, options.robots, agent_id)
-    namespace = f"/robot_{agent_id}"
-    _start(children, f"plant_{agent_id}",
-           [*python, "sample_consensus.plant", "--ros-args", "-r", f"__ns:={namespace}",
-            *_parameters(drive=drive, command=command, initial_pose=pose)], env, logs)
-    return ["-r", f"__ns:={namespace}",
+    drive, command = robot_kind(options.robots, agent_id)
+    return ["-r", f"__ns:={robot_namespace(agent_id)}",
             *_parameters(plant="external", drive=drive, command=command)]
 
 

@@ -138,15 +138,48 @@ class PlantNode(Node):
         self.odom_publisher.publish(msg)
 
 
+def robot_namespaces(text: str) -> list[str]:
+    """Parse 'robot_0,robot_1' into absolute namespaces, each once, each a valid ROS name."""
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+
+    namespaces = ["/" + name.strip().lstrip("/") for name in text.split(",")]
+    if "/" in namespaces:
+        raise InputError(f"--robots: a namespace for each robot (got {text!r})")
+    for namespace in namespaces:
+        try:
+            validate_namespace(namespace)
+        except InvalidNamespaceException as error:
+            raise InputError(f"--robots: {namespace!r} is not a ROS namespace "
+                             f"({str(error).splitlines()[0].rstrip(':')})") from None
+    if len(set(namespaces)) != len(namespaces):
+        raise InputError(f"--robots: each namespace once (got {text!r})")
+    return namespaces
+
+
 def main(argv=None) -> int:
-    """Run `plant --ros-args -p drive:=unicycle -p command:=twist -r __ns:=/robot_0`."""
+    """
+    Run `plant --ros-args -p drive:=unicycle -p command:=twist -r __ns:=/robot_0`.
+
+    Several robots in one process, one node each: `plant --robots robot_0,robot_1 --ros-args
+    --params-file FILE`; a parameter file's `/robot_0/plant:` section is robot 0's alone.
+    """
     argv = sys.argv if argv is None else argv
-    node_arguments("plant", "sample_consensus plant: a simulated robot (odom out, commands in)",
-                   argv)
+    args = node_arguments(
+        "plant", "sample_consensus plant: simulated robots (odom out, commands in)", argv,
+        ("--robots", "comma-separated namespaces, a robot in each (default: one robot, in the "
+                     "node's namespace; then do not remap __ns)"))
 
     def build(context):
-        node = PlantNode(context=context)
-        return [node], lambda: False, lambda: 0
+        namespaces = robot_namespaces(args.robots) if args.robots is not None else [None]
+        nodes = [PlantNode(context=context, namespace=namespace) for namespace in namespaces]
+        names = [node.get_fully_qualified_name() for node in nodes]
+        if len(set(names)) != len(names):
+            for node in nodes:
+                node.destroy_node()
+            raise InputError(f"--robots: the robots would share the name {names[0]} "
+                             "(a __ns remap applies to every node of the process)")
+        return nodes, lambda: False, lambda: 0
 
     return node_main("plant", argv, build)
 

@@ -88,6 +88,8 @@ def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
     (["--agent-timeout", "inf"], "--agent-timeout: must be a finite number"),
     (["--time-scale", "-1"], "--time-scale: must be >= 0"),
     (["--agent-timeout", "1.0"], "--agent-timeout: at least 1.5 s over shared memory"),
+    (["--robots", "accel"], "--robots: only with --plant simulated"),
+    (["--plant", "simulated", "--robots", "tank"], "--robots: kinds of accel, velocity"),
 ])
 def test_every_number_flag_is_checked_at_the_command_line(tmp_path, flags, fragment):
     config = write_config(tmp_path / "team.yaml")

@@ -3,6 +3,7 @@
 import os
 import shutil
 import subprocess
+import time
 import sys
 from pathlib import Path
 
@@ -148,6 +149,11 @@ def test_supervisor_and_agents_started_by_hand_complete_a_run(tmp_path):
             ["recorder", "--ros-args", "-p", "flush_interval:=0.5"],
             "bag: the output folder is required",
         ),
+        (["plant", "--robots", "robot_0,robot_0"], "--robots: each namespace once"),
+        (["plant", "--robots", "robot_0,,robot_1"], "--robots: a namespace for each robot"),
+        (["plant", "--robots", "3d"], "--robots: '/3d' is not a ROS namespace"),
+        (["plant", "--robots", "a,b", "--ros-args", "-r", "__ns:=/x"],
+         "--robots: the robots would share the name /x/plant"),
     ],
 )
 def test_bad_parameters_end_the_node_with_exit_2(argv, fragment, tmp_path):
@@ -165,3 +171,41 @@ def test_an_agent_without_a_supervisor_gives_up(tmp_path):
                          cwd=CONFIG_DIR, capture_output=True, text=True, timeout=60)
     assert out.returncode == 1
     assert "no sample from a supervisor within 1 s" in out.stderr
+
+
+def test_one_plant_process_hosts_a_robot_per_namespace_each_with_its_own_parameters(tmp_path):
+    """`plant --robots a,b`: a node per robot; a parameter file's `/b/plant:` section is b's."""
+    import rclpy
+    import yaml
+    from nav_msgs.msg import Odometry
+
+    parameters = tmp_path / "plants.yaml"
+    parameters.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"odom_rate": 20.0}},
+        "/robot_b/plant": {"ros__parameters": {"initial_pose": [1.5, -2.0, 0.0]}}}))
+    plants = spawn([script("plant"), "--robots", "robot_a,/robot_b", "--ros-args",
+                    "--params-file", str(parameters)], cwd=tmp_path)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node("probe", context=context)
+    poses = {}
+    try:
+        for name in ("robot_a", "robot_b"):
+            probe.create_subscription(
+                Odometry, f"/{name}/odom",
+                lambda msg, name=name: poses.setdefault(name, msg.pose.pose.position), 10)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        deadline = time.monotonic() + 20.0
+        while len(poses) < 2 and time.monotonic() < deadline and plants.poll() is None:
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+        plants.terminate()
+        (code, _, err), = finish([plants], timeout=20)
+    assert set(poses) == {"robot_a", "robot_b"}, err
+    assert (poses["robot_a"].x, poses["robot_a"].y) == (0.0, 0.0)
+    assert (poses["robot_b"].x, poses["robot_b"].y) == (1.5, -2.0)
+    assert code == 130, err   # SIGTERM: ended as asked

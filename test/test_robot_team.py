@@ -42,7 +42,8 @@ def team_config(**overrides):
 
 
 def run_team(config, drive="double_integrator", command="accel", timeout=40.0, agent=(),
-             plant=(), guests=None, until=None, every=(), watch_plants=None):
+             plant=(), guests=None, until=None, every=(), watch_plants=None,
+             silence_supervisor=False):
     """
     Run a paced supervisor, one plant and one external agent per robot in ``/robot_<i>``.
 
@@ -50,7 +51,8 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
     heading 0). ``every`` are parameters of every node; ``watch_plants(plants)`` runs before the
     spin. ``until(supervisor)`` ends the run early. The agents are destroyed first (as
     when a process ends) and the rest spun 0.5 s more, so their last word reaches the robots.
-    Returns (supervisor, plants, agent nodes).
+    With ``silence_supervisor`` the supervisor goes at ``until`` instead, and the rest spins on
+    until every agent has finished (by itself). Returns (supervisor, plants, agent nodes).
     """
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -83,6 +85,12 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
         run_nodes([*nodes, *team], context,
                   lambda: (until or (lambda s: s.done))(supervisor) or time.monotonic() > deadline)
         assert time.monotonic() < deadline, f"the robot team did not end within {timeout} s"
+        if silence_supervisor:
+            nodes.remove(supervisor)
+            supervisor.destroy_node()
+            run_nodes([*nodes, *team], context, lambda: all(a.finished for a in agents)
+                      or time.monotonic() > deadline)
+            assert time.monotonic() < deadline, f"the agents did not end within {timeout} s"
         for node in team:
             node.destroy_node()
         team = []
@@ -252,6 +260,26 @@ def test_a_stopped_run_leaves_velocity_robots_commanded_to_stand_still():
     assert (twist.linear.x, twist.linear.y, twist.angular.z) == (0.0, 0.0, 0.0)
 
 
+def test_a_silent_supervisor_leaves_the_robots_commanded_to_stand_still():
+    """The supervisor goes mid-run: each agent fails after supervisor_timeout, its robot stopped."""
+    config = team_config(steps=1000)
+    spies = []
+
+    def guests(context):
+        node, received = _odometry_spy(context, "/robot_0/cmd_accel", AccelStamped)
+        spies.append(received)
+        return [node]
+
+    _, _, agents = run_team(
+        config, guests=guests, agent=[Parameter("supervisor_timeout", value=1.0)],
+        until=lambda supervisor: supervisor.machine.k > 5, silence_supervisor=True)
+    assert all("supervisor silent for 1.0 s" in a.failure for a in agents), [
+        a.failure for a in agents]
+    accelerations = [(a.x, a.y, a.z) for a in (msg.accel.linear for msg in spies[0])]
+    assert any(any(a) for a in accelerations), "robot 0 was never driven"
+    assert accelerations[-1] == (0.0, 0.0, 0.0)
+
+
 def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_path):
     """Four robots of the three kinds, each with its agent in /robot_<i>, one process each."""
     from processes import finish, processes_mentioning
@@ -277,9 +305,9 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "finished" and summary["paced"] is True
     assert summary["timing"]["records"] >= 4 * 20
-    assert summary["launcher"]["processes"] == 10 and summary["launcher"]["left_running"] == []
-    assert sorted(p.name for p in (out / "logs").glob("plant_*.log")) == [
-        f"plant_{i}.log" for i in range(4)]
+    # supervisor, recorder, 4 agents and the 4 robots in one process (as one simulator)
+    assert summary["launcher"]["processes"] == 7 and summary["launcher"]["left_running"] == []
+    assert (out / "logs" / "plants.log").exists()
     disagreement = np.load(out / "trajectories.npz")["disagreement"][0]
     assert summary["lyapunov_decreased_every_sample"] and disagreement[-1] < disagreement[0]
 
