@@ -261,7 +261,7 @@ def test_a_stopped_run_leaves_velocity_robots_commanded_to_stand_still():
 
 
 def test_a_silent_supervisor_leaves_the_robots_commanded_to_stand_still():
-    """The supervisor goes mid-run: each agent fails after supervisor_timeout, its robot stopped."""
+    """The supervisor goes mid-run: each agent fails after supervisor_timeout, robot stopped."""
     config = team_config(steps=1000)
     spies = []
 
