@@ -492,7 +492,7 @@ def robot_namespace(agent_id: int) -> str:
 
 
 def _robot_agent_arguments(options, ids) -> list[str]:
-    """The ROS arguments that put agent ``ids[0]`` in its robot's namespace, driving it."""
+    """Return the ROS arguments that put agent ``ids[0]`` in its robot's namespace, driving it."""
     (agent_id,) = ids
     drive, command = robot_kind(options.robots, agent_id)
     return ["-r", f"__ns:={robot_namespace(agent_id)}",
