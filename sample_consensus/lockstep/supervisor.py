@@ -364,6 +364,9 @@ class SupervisorMachine:
         self.completed = k + 1
         self.disagreement.append(float(state_disagreement(self.state[k, team])))
         self.lyapunov.append(float(state_lyapunov(self._lyapunov_state(k)[team], self.transform)))
+        if self.config.delayed:   # u_k, held over the start of sample k + 1
+            self._inputs = self.law.input(laplacian(self.in_force),
+                                          np.nan_to_num(self.state[k]))   # a dropped agent's: none
         actions = self._progress(k, now)
         if k == self.config.steps or self.disagreement[-1] < self.config.tolerance:
             return actions + self._finish(now, Phase.FINISHED, "")
@@ -380,8 +383,6 @@ class SupervisorMachine:
             return self.state[k]
         held = self._inputs if self._inputs is not None else np.zeros(
             (self.config.agents, self.config.dimensions, self.layout.inputs))
-        self._inputs = self.law.input(laplacian(self.in_force),
-                                      np.nan_to_num(self.state[k]))   # a dropped agent's: none
         return np.concatenate([self.state[k], held], axis=-1)
 
     def _maybe_publish_next(self, now: float) -> list:
