@@ -7,8 +7,9 @@ For each rate, one run (10 agents in 11 processes, lockstep, unpaced, shared mem
 flooder process on the run's domain publishing sensor_msgs/JointState of `agent_99` (no such
 agent) on /consensus/states at that many messages per second. Printed per rate: the outcome, lost
 agents, samples/s and its ratio to the run without flood measured in the same invocation, the
-rate the flooder reached, and whether the run equals the simulator (its final disagreement
-against simulate's for the same schedule).
+rate the flooder reached, whether the run equals the simulator (its final disagreement
+against simulate's for the same schedule), the messages the supervisor refused and the floods it
+reported (while flooded it judges no agent lost).
 """
 
 import argparse
@@ -66,7 +67,8 @@ def one_run(config, rate: float) -> dict:
             except RuntimeError as failure:    # the run failed: its reason, last line
                 summary = {"outcome": f"failed ({str(failure).splitlines()[-1]})",
                            "lost_agents": "-", "samples_per_second": float("nan"),
-                           "final_disagreement": float("nan")}
+                           "final_disagreement": float("nan"), "floods": "-",
+                           "dropped_messages": {}}
     finally:
         reached = None
         if flooder is not None:
@@ -93,8 +95,8 @@ def main() -> None:
     expected = simulate(config, gain, transform).disagreement[0, -1]
     baseline = None
     print("| flood (states/s asked) | reached | outcome | lost | samples/s | ratio | "
-          "final disagreement / simulator's |")
-    print("|---|---|---|---|---|---|---|")
+          "final disagreement / simulator's | refused by the supervisor | floods it reported |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for rate in (float(r) for r in args.rates.split(",")):
         summary = one_run(config, rate)
         speed = summary["samples_per_second"]
@@ -103,7 +105,8 @@ def main() -> None:
         final = summary["final_disagreement"]
         print(f"| {rate:.0f} | {'-' if reached is None else f'{reached:.0f}'} | "
               f"{summary['outcome']} | {summary['lost_agents']} | {speed:.1f} | "
-              f"{speed / baseline:.2f} | {final / expected:.12f} |", flush=True)
+              f"{speed / baseline:.2f} | {final / expected:.12f} | "
+              f"{sum(summary['dropped_messages'].values())} | {summary['floods']} |", flush=True)
     if not np.isfinite(expected):
         raise SystemExit("the simulator's disagreement is not finite")
 

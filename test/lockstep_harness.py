@@ -87,6 +87,7 @@ class Network:
         self.dead: set = set()                   # endpoints: SUPERVISOR or a host index
         self.frozen: set = set()
         self.deaf: set = set()                   # endpoints that tick but read nothing
+        self.flood = 0                           # refused messages the supervisor reads per tick
         self.discovered: set = set()             # hosts whose readers have matched
         self.record = Record()
         self.hostile_seq = 0
@@ -188,6 +189,9 @@ class Network:
 
     def tick(self, endpoint) -> None:
         if endpoint == SUPERVISOR:
+            for _ in range(self.flood):   # a flooder's states, of no agent of the team
+                self._deliver_actions(SUPERVISOR, self.supervisor.on_malformed_state(
+                    "state: frame_id 'agent_99' is not an agent of the team"))
             hosts = len([h for h in range(len(self.hosts)) if h in self.discovered])
             self._deliver_actions(
                 SUPERVISOR, self.supervisor.on_tick(self.now, hosts, hosts, self.config.agents)

@@ -419,6 +419,52 @@ def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(see
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
 
 
+def flood(start, duration, per_tick):
+    """Make the supervisor read ``per_tick`` refused messages a tick from ``start`` on."""
+    def begin(net):
+        net.flood = per_tick
+
+    def end(net):
+        net.flood = 0
+    return [(start, begin), (start + duration, end)]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_flood_of_refused_messages_costs_time_never_a_loss(seed):
+    """
+    An agent unheard for longer than the timeout during a flood is not lost; the flood is named.
+
+    Seen with processes (benchmarks/state_flood.py): 10,000 states/s of an unknown agent delayed
+    what healthy agents sent past the timeout, and they were lost. Here the supervisor refuses
+    20 messages a tick (1,000/s) while agent ``frozen`` is unheard for 2.5 timeouts, then the
+    flood stops: nobody is lost, the run finishes equal to the reference.
+    """
+    config = team(5, steps=300)
+    frozen = seed % 5
+    net = network(config, policy="drop", supervisor_timeout=5.0)
+    record = net.run(seeded(seed), faults=[*flood(1.0, 3.0, 20), *freeze(frozen, 1.0, 2.5)])
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == []
+    assert_inputs_match_reference(config, record)
+    events = [e["event"] for e in record.ended["events"]]
+    assert "flooded" in events and "flood over" in events
+    assert record.ended["floods"] >= 1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_an_agent_that_dies_in_a_flood_is_lost_once_it_ends(seed):
+    """A flood delays the detection of a dead agent by at most its length and one timeout."""
+    config = team(5, steps=300)
+    victim = seed % 5
+    net = network(config, policy="drop", supervisor_timeout=5.0)
+    record = net.run(seeded(seed), faults=[
+        *flood(1.0, 2.0, 20), (1.2, lambda n: n.crash(victim, lambda m: 0))])
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [victim]
+    assert 3.0 <= record.lost_at[victim] <= 3.0 + 2 * TIMEOUT + 0.2
+    assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != victim])
+
+
 # A hang guard, not a speed target: the 400 crashes take 3 to 4 min alone on 2 cores, and the
 # suite's 300 s guard was reached once on a loaded machine.
 @pytest.mark.timeout(1200)

@@ -11,10 +11,14 @@ An agent whose state of the current sample is missing after ``agent_timeout``, a
 nothing for that long, is lost: the run aborts (``abort``), or (``drop``) the agent leaves the
 team: the topology in force, and every later one, is rebuilt on the others inside the certified
 region and sample k is re-issued with it. Silences are measured on the supervisor's awake clock:
-its own stall, with messages still queued for it, is no agent's silence.
+its own stall, with messages still queued for it, is no agent's silence. Nor is a flood: while it
+refuses more than FLOOD_RATE messages a second, what the team sends reaches it late, so it judges
+nobody (it reports the flood and its causes).
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -45,6 +49,11 @@ WATCHED_TOPICS = (STATES_TOPIC, SAMPLE_TOPIC, TOPOLOGY_TOPIC, RUN_STATUS_TOPIC)
 #: A sample whose missing agents are still heard (blocked, not dead) aborts after this many
 #: agent timeouts.
 STALL_TIMEOUTS = 5
+#: Refused messages per second (over the last agent_timeout) from which the supervisor takes itself
+#: for flooded. An undisturbed run refuses a few a second (echoes of a finished sample).
+FLOOD_RATE = 200.0
+#: Flood episodes recorded in the report's events (later ones are only counted).
+FLOOD_EVENTS = 20
 
 
 class SupervisorMachine:
@@ -112,6 +121,10 @@ class SupervisorMachine:
         self.clock = AwakeClock(now)
         self.last_heard = np.zeros(n)  # awake time of each agent's last message
         self._deaf = False                                   # no agent heard for a whole timeout
+        # awake times of the latest refused messages: all of them recent means a flood
+        self._refused = deque(maxlen=max(2, int(FLOOD_RATE * agent_timeout)))
+        self._flooded_since: float | None = None
+        self.floods = 0
         self._started_wall: float | None = None
         self.timing: list[tuple] = []                        # (agent, k, sampled ns, command ns)
         self._inputs: np.ndarray | None = None               # u_k of the last complete sample
@@ -148,6 +161,7 @@ class SupervisorMachine:
 
     def _drop(self, cause: str, detail: str) -> list:
         self.dropped[cause] = self.dropped.get(cause, 0) + 1
+        self._refused.append(self.clock.awake)
         return [Drop(None, cause, detail)]
 
     # --- events -----------------------------------------------------------------------------
@@ -419,6 +433,9 @@ class SupervisorMachine:
             if waited > STALL_TIMEOUTS * self.agent_timeout:
                 return self._abort(now, f"sample {k} stalled: no agent heard for {waited:.1f} s")
             return []
+        flood = self._flood(k, now, waited)
+        if flood is not None:
+            return flood
         if waited <= self.agent_timeout or self._deaf:
             return []
         missing = self.active & np.isnan(self.state[k, :, 0, 0])
@@ -464,6 +481,42 @@ class SupervisorMachine:
         self._published_wall, self._published_awake = now, awake
         actions.append(PublishSample(k, int(self.stamps_ns[k]), self.topology_id))
         return actions + (self._sample_complete(k, now) if self._complete(k) else [])
+
+    def _flood(self, k: int, now: float, waited: float) -> list | None:
+        """
+        While flooded, judge nobody (actions, maybe none); None once not flooded.
+
+        A flood of refused messages delays what the team sends, so silence proves nothing; once
+        it ends every agent gets a fresh timeout, as after deafness. A sample that stays
+        incomplete through STALL_TIMEOUTS timeouts of it aborts the run, naming the flood.
+        """
+        refused, awake = self._refused, self.clock.awake
+        if len(refused) == refused.maxlen and awake - refused[0] <= self.agent_timeout:
+            actions = []
+            if self._flooded_since is None:
+                self._flooded_since, self.floods = awake, self.floods + 1
+                if self.floods <= FLOOD_EVENTS:
+                    self.events.append({"sample": k, "event": "flooded", "at": now,
+                                        "refused": self._worst_refused()})
+                    actions.append(Log("warning", (
+                        f"flooded at sample {k}: over {FLOOD_RATE:.0f} refused messages/s "
+                        f"({self._worst_refused()}); no agent is judged lost meanwhile")))
+            if waited > STALL_TIMEOUTS * self.agent_timeout:
+                actions += self._abort(now, f"sample {k} stalled for {waited:.1f} s under a flood "
+                                            f"of refused messages ({self._worst_refused()})")
+            return actions
+        if self._flooded_since is not None:
+            if self.floods <= FLOOD_EVENTS:
+                self.events.append({"sample": k, "event": "flood over", "at": now,
+                                    "seconds": round(awake - self._flooded_since, 3)})
+            self._flooded_since = None
+            self.last_heard[self.active] = awake
+        return None
+
+    def _worst_refused(self) -> str:
+        """Name the three causes refused most often, with their counts."""
+        worst = sorted(self.dropped.items(), key=lambda item: -item[1])[:3]
+        return ", ".join(f"{cause}: {count}" for cause, count in worst)
 
     def _team_topology(
         self, weights: np.ndarray, k: int, now: float
@@ -610,6 +663,7 @@ class SupervisorMachine:
             "team": np.flatnonzero(self.active).tolist(),
             "events": self.events,
             "dropped_messages": dict(self.dropped),
+            "floods": self.floods,
             "agent_drops": dict(self.agent_reports),
             "paced": self.paced,
             **({"timing": timing_summary(self.timing, self.stamps_ns, self.time_scale,
