@@ -193,11 +193,15 @@ def test_a_unicycle_team_reaches_rendezvous_with_its_hand_points():
     assert np.ptp(hands, axis=0).max() < 0.5 * np.ptp(start, axis=0).max()
 
 
-def _odometry_spy(context, topic, kind):
+def command_spy(topic, kind):
+    """Return ``guests`` for run_team (a node keeping every message on ``topic``), and the list."""
     received = []
-    node = rclpy.create_node("spy", context=context)
-    node.create_subscription(kind, topic, received.append, 10)
-    return node, received
+
+    def guests(context):
+        node = rclpy.create_node("spy", context=context)
+        node.create_subscription(kind, topic, received.append, 10)
+        return [node]
+    return guests, received
 
 
 @pytest.mark.parametrize("fault, parameters, reason", [
@@ -207,12 +211,7 @@ def _odometry_spy(context, topic, kind):
 def test_a_robot_whose_odometry_cannot_be_trusted_is_stopped(fault, parameters, reason):
     """Robot 0's agent fails with the reason, the run aborts, robot 0 is told to stand still."""
     config = team_config()
-    spies = []
-
-    def guests(context):
-        node, received = _odometry_spy(context, "/robot_0/cmd_accel", AccelStamped)
-        spies.append(received)
-        return [node]
+    guests, commands = command_spy("/robot_0/cmd_accel", AccelStamped)
 
     supervisor, _, agents = run_team(
         config, plant=parameters, guests=guests, timeout=60.0)
@@ -220,7 +219,7 @@ def test_a_robot_whose_odometry_cannot_be_trusted_is_stopped(fault, parameters, 
     failures = [a.failure for a in agents if a.failure]
     assert failures and all(reason in f and "robot stopped" in f for f in failures), (
         failures, supervisor.report["reason"])
-    last = spies[0][-1].accel.linear
+    last = commands[-1].accel.linear
     assert (last.x, last.y, last.z) == (0.0, 0.0, 0.0)
 
 
@@ -246,36 +245,26 @@ def test_odometry_that_is_not_finite_stops_the_robot():
 
 def test_a_stopped_run_leaves_velocity_robots_commanded_to_stand_still():
     config = team_config(steps=1000)
-    spies = []
-
-    def guests(context):
-        node, received = _odometry_spy(context, "/robot_2/cmd_vel", TwistStamped)
-        spies.append(received)
-        return [node]
+    guests, commands = command_spy("/robot_2/cmd_vel", TwistStamped)
 
     supervisor, plants, _ = run_team(config, command="twist", guests=guests,
                                      until=lambda supervisor: supervisor.machine.k > 5)
     assert supervisor.machine.k > 5
-    twist = spies[0][-1].twist
+    twist = commands[-1].twist
     assert (twist.linear.x, twist.linear.y, twist.angular.z) == (0.0, 0.0, 0.0)
 
 
 def test_a_silent_supervisor_leaves_the_robots_commanded_to_stand_still():
     """The supervisor goes mid-run: each agent fails after supervisor_timeout, robot stopped."""
     config = team_config(steps=1000)
-    spies = []
-
-    def guests(context):
-        node, received = _odometry_spy(context, "/robot_0/cmd_accel", AccelStamped)
-        spies.append(received)
-        return [node]
+    guests, commands = command_spy("/robot_0/cmd_accel", AccelStamped)
 
     _, _, agents = run_team(
         config, guests=guests, agent=[Parameter("supervisor_timeout", value=1.0)],
         until=lambda supervisor: supervisor.machine.k > 5, silence_supervisor=True)
     assert all("supervisor silent for 1.0 s" in a.failure for a in agents), [
         a.failure for a in agents]
-    accelerations = [(a.x, a.y, a.z) for a in (msg.accel.linear for msg in spies[0])]
+    accelerations = [(a.x, a.y, a.z) for a in (msg.accel.linear for msg in commands)]
     assert any(any(a) for a in accelerations), "robot 0 was never driven"
     assert accelerations[-1] == (0.0, 0.0, 0.0)
 
