@@ -2,10 +2,13 @@
 A 10-agent run while a hostile process floods the team's state topic with unknown agents.
 
     python benchmarks/state_flood.py [--rates 0,2000,10000] [--steps 300] [--agents 10]
+                                     [--flood-seconds 15]
 
 For each rate, one run (10 agents in 11 processes, lockstep, unpaced, shared memory) with a
 flooder process on the run's domain publishing sensor_msgs/JointState of `agent_99` (no such
-agent) on /consensus/states at that many messages per second. Printed per rate: the outcome, lost
+agent) on /consensus/states at that many messages per second, for the run's first ``--flood-seconds``
+(a flood beyond what the readers can take stalls the run; it must go on once the flood ends).
+Printed per rate: the outcome, lost
 agents, samples/s and its ratio to the run without flood measured in the same invocation, the
 rate the flooder reached, whether the run equals the simulator (its final disagreement
 against simulate's for the same schedule), the messages the supervisor refused and the floods it
@@ -31,7 +34,7 @@ FLOODER = textwrap.dedent("""
     import signal, sys, time
     import rclpy
     from sensor_msgs.msg import JointState
-    rate = float(sys.argv[1])
+    rate, duration = float(sys.argv[1]), float(sys.argv[2])
     rclpy.init()
     node = rclpy.create_node("flooder")
     from sample_consensus import protocol
@@ -40,26 +43,26 @@ FLOODER = textwrap.dedent("""
     msg.header.frame_id = "agent_99"
     sent, start, stop = 0, time.monotonic(), []
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
-    while not stop:
+    while not stop and time.monotonic() - start < duration:
         due = int((time.monotonic() - start) * rate)
         while sent < due:
             publisher.publish(msg)
             sent += 1
         time.sleep(0.0005)
-    print(f"{sent / (time.monotonic() - start):.0f}", flush=True)
+    print(f"{sent / min(time.monotonic() - start, duration):.0f}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 """)
 
 
-def one_run(config, rate: float) -> dict:
+def one_run(config, rate: float, seconds: float) -> dict:
     domain, lock = reserve_domain_id()
     flooder = None
     try:
         if rate > 0:
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-            flooder = subprocess.Popen([sys.executable, "-c", FLOODER, str(rate)], env=env,
+            flooder = subprocess.Popen([sys.executable, "-c", FLOODER, str(rate), str(seconds)], env=env,
                                        stdout=subprocess.PIPE, text=True)
         with tempfile.TemporaryDirectory() as out:
             try:
@@ -88,6 +91,7 @@ def main() -> None:
     parser.add_argument("--rates", default="0,2000,10000")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--agents", type=int, default=10)
+    parser.add_argument("--flood-seconds", type=float, default=15.0)
     args = parser.parse_args()
     config = from_mapping(dict(agents=args.agents, dimensions=1, hmax=1.0, lambda_min=0.5,
                                lambda_max=8.0, switch_every=10, steps=args.steps, seed=5))
@@ -98,7 +102,7 @@ def main() -> None:
           "final disagreement / simulator's | refused by the supervisor | floods it reported |")
     print("|---|---|---|---|---|---|---|---|---|")
     for rate in (float(r) for r in args.rates.split(",")):
-        summary = one_run(config, rate)
+        summary = one_run(config, rate, args.flood_seconds)
         speed = summary["samples_per_second"]
         baseline = speed if baseline is None else baseline   # the first rate asked, 0 by default
         reached = summary["flooder_rate"]

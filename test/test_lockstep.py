@@ -451,6 +451,16 @@ def test_a_flood_of_refused_messages_costs_time_never_a_loss(seed):
     assert record.ended["floods"] >= 1
 
 
+def test_a_flood_longer_than_the_stall_bound_costs_time_not_the_run():
+    """A sample stalled 8 s (five timeouts: 5 s) by a flood and a freeze goes on once both end."""
+    config = team(5, steps=300)
+    net = network(config, policy="drop", supervisor_timeout=20.0)
+    record = net.run(seeded(0), faults=[*flood(1.0, 8.0, 20), *freeze(2, 1.0, 7.5)])
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == []
+    assert_inputs_match_reference(config, record)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_an_agent_that_dies_in_a_flood_is_lost_once_it_ends(seed):
     """A flood delays the detection of a dead agent by at most its length and one timeout."""

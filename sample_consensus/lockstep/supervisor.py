@@ -13,7 +13,7 @@ team: the topology in force, and every later one, is rebuilt on the others insid
 region and sample k is re-issued with it. Silences are measured on the supervisor's awake clock:
 its own stall, with messages still queued for it, is no agent's silence. Nor is a flood: while it
 refuses more than FLOOD_RATE messages a second, what the team sends reaches it late, so it judges
-nobody (it reports the flood and its causes).
+nobody and aborts nothing: the flood costs time (it is reported, with its causes).
 """
 
 from __future__ import annotations
@@ -433,7 +433,7 @@ class SupervisorMachine:
             if waited > STALL_TIMEOUTS * self.agent_timeout:
                 return self._abort(now, f"sample {k} stalled: no agent heard for {waited:.1f} s")
             return []
-        flood = self._flood(k, now, waited)
+        flood = self._flood(k, now)
         if flood is not None:
             return flood
         if waited <= self.agent_timeout or self._deaf:
@@ -482,13 +482,13 @@ class SupervisorMachine:
         actions.append(PublishSample(k, int(self.stamps_ns[k]), self.topology_id))
         return actions + (self._sample_complete(k, now) if self._complete(k) else [])
 
-    def _flood(self, k: int, now: float, waited: float) -> list | None:
+    def _flood(self, k: int, now: float) -> list | None:
         """
         While flooded, judge nobody (actions, maybe none); None once not flooded.
 
-        A flood of refused messages delays what the team sends, so silence proves nothing; once
-        it ends every agent gets a fresh timeout, as after deafness. A sample that stays
-        incomplete through STALL_TIMEOUTS timeouts of it aborts the run, naming the flood.
+        A flood of refused messages delays what the team sends, so silence proves nothing and a
+        stall is the flood's: it costs time, never a loss or an abort. Once it ends every agent
+        gets a fresh timeout and the sample a fresh stall bound, as after deafness.
         """
         refused, awake = self._refused, self.clock.awake
         if len(refused) == refused.maxlen and awake - refused[0] <= self.agent_timeout:
@@ -501,16 +501,13 @@ class SupervisorMachine:
                     actions.append(Log("warning", (
                         f"flooded at sample {k}: over {FLOOD_RATE:.0f} refused messages/s "
                         f"({self._worst_refused()}); no agent is judged lost meanwhile")))
-            if waited > STALL_TIMEOUTS * self.agent_timeout:
-                actions += self._abort(now, f"sample {k} stalled for {waited:.1f} s under a flood "
-                                            f"of refused messages ({self._worst_refused()})")
             return actions
         if self._flooded_since is not None:
             if self.floods <= FLOOD_EVENTS:
                 self.events.append({"sample": k, "event": "flood over", "at": now,
                                     "seconds": round(awake - self._flooded_since, 3)})
             self._flooded_since = None
-            self.last_heard[self.active] = awake
+            self.last_heard[self.active] = self._published_awake = awake
         return None
 
     def _worst_refused(self) -> str:
