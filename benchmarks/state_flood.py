@@ -6,9 +6,9 @@ A 10-agent run while a hostile process floods the team's state topic with unknow
 
 For each rate, one run (10 agents in 11 processes, lockstep, unpaced, shared memory) with a
 flooder process on the run's domain publishing sensor_msgs/JointState of `agent_99` (no such
-agent) on /consensus/states at that many messages per second, for the run's first ``--flood-seconds``
-(a flood beyond what the readers can take stalls the run; it must go on once the flood ends).
-Printed per rate: the outcome, lost
+agent) on /consensus/states at that many messages per second, for the run's first
+``--flood-seconds`` (a flood beyond what the readers can take stalls the run; it must go on once
+the flood ends). Printed per rate: the outcome, lost
 agents, samples/s and its ratio to the run without flood measured in the same invocation, the
 rate the flooder reached, whether the run equals the simulator (its final disagreement
 against simulate's for the same schedule), the messages the supervisor refused and the floods it
@@ -62,8 +62,8 @@ def one_run(config, rate: float, seconds: float) -> dict:
         if rate > 0:
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-            flooder = subprocess.Popen([sys.executable, "-c", FLOODER, str(rate), str(seconds)], env=env,
-                                       stdout=subprocess.PIPE, text=True)
+            flooder = subprocess.Popen([sys.executable, "-c", FLOODER, str(rate), str(seconds)],
+                                       env=env, stdout=subprocess.PIPE, text=True)
         with tempfile.TemporaryDirectory() as out:
             try:
                 summary = run(config, RunOptions(out=Path(out), domain_id=domain))
