@@ -3,10 +3,11 @@ Command delay and sampling jitter of a team of simulated robots, each agent in i
 
     python benchmarks/robot_delay.py [--config config/robots.yaml] [--robots KINDS]
 
-One `run --plant simulated` (a plant and an external agent per robot, in /robot_<i>, paced in
-real time). Printed: the command delay (sampling to command, the input delay tau_k of the
-delayed model) and the sampling jitter (sampling against origin + t_k), p50/p99/max in ms, each
-as a fraction of the config's hmax, the interval the certificate is about.
+One `run --plant simulated` (the robots in one plant process, an external agent process per
+robot, each pair in /robot_<i>, paced in real time). Printed: the command delay (sampling to
+command, the input delay tau_k of the delayed model) and the sampling jitter (|H_k - h_k|, H_k
+the interval an agent had between its own samplings), p50/p99/max in ms, each as a fraction of
+the config's hmax, the interval the certificate is about.
 """
 
 import argparse
