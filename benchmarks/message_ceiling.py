@@ -108,7 +108,7 @@ def _node_loop(
         if role == "coordinator":  # every match on both sides, as the supervisor waits for
             while not (
                 sample_pub.get_subscription_count() >= agents
-                and sum(node.count_publishers("/" + state_topic(i)) for i in read) >= agents
+                and sum(node.count_publishers(state_topic(i)) for i in read) >= agents
             ):
                 if time.monotonic() > deadline:
                     print("coordinator: workers not matched in time", file=sys.stderr)
