@@ -16,6 +16,7 @@ from pathlib import Path
 
 from sample_consensus.config import load_config
 from sample_consensus.launch import RunOptions, run
+from sample_consensus.robots import DEFAULT_ROBOTS
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -23,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--config", default=str(REPO / "config" / "robots.yaml"))
-    parser.add_argument("--robots", default="accel,velocity,unicycle")
+    parser.add_argument("--robots", default=",".join(DEFAULT_ROBOTS))
     args = parser.parse_args()
     config = load_config(args.config)
     with tempfile.TemporaryDirectory() as folder:

@@ -18,20 +18,20 @@ from sample_consensus.config import load_config
 from sample_consensus.design import controller
 from sample_consensus.launch import RunOptions, robot_kind, run
 from sample_consensus.plots import robots_figure
+from sample_consensus.robots import DEFAULT_ROBOTS
 from sample_consensus.simulate import simulate
 
 REPO = Path(__file__).resolve().parents[1]
-KINDS = ("accel", "velocity", "unicycle")
 
 
 def main() -> int:
     config = load_config(REPO / "config" / "robots.yaml")
     with tempfile.TemporaryDirectory() as folder:
-        summary = run(config, RunOptions(out=Path(folder), paced=True, robots=KINDS))
+        summary = run(config, RunOptions(out=Path(folder), paced=True, robots=DEFAULT_ROBOTS))
         measured = dict(np.load(Path(folder) / "trajectories.npz"))
     gain, transform = controller(config.region)
     ideal = simulate(config, gain, transform, runs=1, save_trajectories=True)
-    kinds = [f"{robot_kind(KINDS, i)[0]}, {KINDS[i % len(KINDS)]}"
+    kinds = [f"{robot_kind(DEFAULT_ROBOTS, i)[0]}, {DEFAULT_ROBOTS[i % len(DEFAULT_ROBOTS)]}"
              for i in range(config.agents)]
     path = REPO / "docs" / "figures" / "robots.png"
     robots_figure(measured, ideal, kinds, path)

@@ -21,6 +21,7 @@ from . import __version__
 from .errors import InputError
 from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT
 from .models import is_double_integrator
+from .robots import DEFAULT_ROBOTS
 
 EXIT_NOT_CERTIFIED = 1
 EXIT_BAD_INPUT = 2
@@ -510,10 +511,6 @@ def _agents_here(args, config) -> tuple[list[int], bool]:
     return list(range(config.agents)), True
 
 
-#: `run --plant simulated`'s robots, cycled over the agents
-DEFAULT_ROBOTS = "accel,velocity,unicycle"
-
-
 def _robots(args) -> tuple:
     """Return the kinds of simulated robots `run --plant simulated --robots ...` asks for."""
     from .errors import brief
@@ -523,7 +520,7 @@ def _robots(args) -> tuple:
         if args.robots is not None:
             raise InputError("--robots: only with --plant simulated (the agents drive no robot)")
         return ()
-    kinds = tuple((args.robots or DEFAULT_ROBOTS).split(","))
+    kinds = tuple(args.robots.split(",")) if args.robots else DEFAULT_ROBOTS
     unknown = [kind for kind in kinds if kind not in ROBOT_KINDS]
     if unknown:
         raise InputError(f"--robots: kinds of {', '.join(ROBOT_KINDS)} (got {brief(unknown)})")
@@ -878,7 +875,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", metavar="KINDS",
                    help="with --plant simulated, the robots cycled over the agents: accel "
                         "(AccelStamped), velocity (TwistStamped), unicycle (hand point); "
-                        f"default {DEFAULT_ROBOTS}")
+                        f"default {','.join(DEFAULT_ROBOTS)}")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(

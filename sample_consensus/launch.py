@@ -474,16 +474,16 @@ def _start_plants(children, config, options, python, env, logs) -> None:
     Each robot's parameters go in a parameter file, a section per robot node.
     """
     positions = initial_state(config)[0]
+    namespaces = [robot_namespace(agent_id) for agent_id in range(config.agents)]
     sections = {}
-    for agent_id in range(config.agents):
+    for agent_id, namespace in enumerate(namespaces):
         drive, command, pose = robot_of(options.robots, agent_id, positions[agent_id])
-        sections[f"{robot_namespace(agent_id)}/plant"] = {"ros__parameters": {
+        sections[f"{namespace}/plant"] = {"ros__parameters": {
             "drive": drive, "command": command, "initial_pose": pose}}
     parameters = logs / "plants.yaml"
     parameters.write_text(yaml.safe_dump(sections))
     _start(children, "plants",
-           [*python, "sample_consensus.plant", "--robots",
-            ",".join(robot_namespace(i) for i in range(config.agents)),
+           [*python, "sample_consensus.plant", "--robots", ",".join(namespaces),
             "--ros-args", "--params-file", str(parameters)], env, logs, robot=True)
 
 

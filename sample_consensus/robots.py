@@ -189,6 +189,8 @@ DRIVES = {"double_integrator": ("accel", "twist", "twist_plain"),
 ROBOT_KINDS = {"accel": ("double_integrator", "accel"),
                "velocity": ("double_integrator", "twist"),
                "unicycle": ("unicycle", "twist")}
+#: `run --plant simulated`'s robots unless told, cycled over the agents.
+DEFAULT_ROBOTS = ("accel", "velocity", "unicycle")
 #: m, the hand point's distance ahead of a unicycle's axle unless given.
 HAND_OFFSET = 0.1
 

@@ -496,11 +496,12 @@ class SupervisorMachine:
             if self._flooded_since is None:
                 self._flooded_since, self.floods = awake, self.floods + 1
                 if self.floods <= FLOOD_EVENTS:
+                    causes = self._worst_refused()
                     self.events.append({"sample": k, "event": "flooded", "at": now,
-                                        "refused": self._worst_refused()})
+                                        "refused": causes})
                     actions.append(Log("warning", (
                         f"flooded at sample {k}: over {FLOOD_RATE:.0f} refused messages/s "
-                        f"({self._worst_refused()}); no agent is judged lost meanwhile")))
+                        f"({causes}); no agent is judged lost meanwhile")))
             return actions
         if self._flooded_since is not None:
             if self.floods <= FLOOD_EVENTS:
