@@ -130,9 +130,8 @@ class AgentNode(Node):
                 self.apply(self.machine.report(RUNNING, Level.WARN))
 
     def destroy_node(self):
-        if self.robot is not None:   # the last word to the robot: stand still
-            self.robot.link.stop()
-            self.robot.send()
+        if self.robot is not None:
+            self.robot.stop()
         return super().destroy_node()
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from geometry_msgs.msg import AccelStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 
 from . import protocol
@@ -28,6 +29,9 @@ from .robots import HAND_OFFSET, RobotLink
 #: (topic, type) of each command kind an agent can send.
 COMMAND_TOPICS = {"accel": ("cmd_accel", AccelStamped), "twist": ("cmd_vel", TwistStamped),
                   "twist_plain": ("cmd_vel", Twist)}
+
+#: s an ending agent waits for reliable robot drivers to have its "stand still" (about 6 ms here).
+STOP_ACK_TIMEOUT = 0.5
 
 
 def decode_odometry(msg: Odometry) -> Measured:
@@ -99,6 +103,17 @@ class RobotIO:
             self.timing_publisher.publish(protocol.timing_message(
                 self.node.agent_id, action.k, sampled, command_ns,
                 self.node.get_fully_qualified_name()))
+
+    def stop(self) -> None:
+        """
+        Command the robot to stand still, the last word of an ending agent.
+
+        Its publisher goes with the node: a sample no reliable reader has acknowledged yet would
+        go with it, and the robot would drive on under the last input until its own watchdog.
+        """
+        self.link.stop()
+        self.send()
+        self.command_publisher.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT))
 
     def send(self) -> int:
         """Publish the command in force (zero once stopped); returns when it left (ns)."""

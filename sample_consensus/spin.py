@@ -13,38 +13,86 @@ from .errors import InputError
 SLICE = 0.1
 
 
-def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
+class Spinner:
     """
-    Spin ``nodes`` on one EventsExecutor until ``done()`` or shutdown, in 0.1 s slices.
+    One EventsExecutor for a context's nodes, spun in 0.1 s slices until ``done()``.
 
+    Spin the same nodes again with the same Spinner, never with a new executor: the messages
+    that came while an executor still had work queued stay unread by the next one (their events
+    die with the old queue), so a subscriber would lag behind its topic from then on.
     The EventsExecutor is about 10x faster than the SingleThreadedExecutor here, but spun without
     a timeout it ignores SIGTERM; short slices keep the process responsive to signals. Its
     timeout counts only once its queue is empty: a process with more work than it can do would
     never return from a slice, so a steady-clock timer among the events ends each one.
     """
-    from rclpy.clock import Clock, ClockType
-    from rclpy.experimental import EventsExecutor
-    from rclpy.task import Future
 
-    executor = EventsExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    slice_end = Future()
+    def __init__(self, context, nodes=()):
+        from rclpy.experimental import EventsExecutor
 
-    def end_slice():
-        if not slice_end.done():
-            slice_end.set_result(None)
+        self.context = context
+        self.executor = EventsExecutor(context=context)
+        self.nodes = []
+        self._timer = None       # (node, timer): the slice's end, on one of the nodes
+        self._slice_end = None
+        self.add(*nodes)
 
-    steady = Clock(clock_type=ClockType.STEADY_TIME)
-    timer = nodes[0].create_timer(SLICE, end_slice, clock=steady) if nodes else None
-    try:
-        while context.ok() and not done():
-            executor.spin_until_future_complete(slice_end, timeout_sec=SLICE)
-            slice_end = Future()
-    finally:
-        if timer is not None:
-            nodes[0].destroy_timer(timer)
-        executor.shutdown()
+    def add(self, *nodes) -> None:
+        for node in nodes:
+            self.executor.add_node(node)
+            self.nodes.append(node)
+        self._place_timer()
+
+    def remove(self, node) -> None:
+        """Stop spinning ``node`` (before it is destroyed); the others keep their queued work."""
+        if self._timer is not None and self._timer[0] is node:
+            node.destroy_timer(self._timer[1])
+            self._timer = None
+        self.executor.remove_node(node)
+        self.nodes.remove(node)
+        # The executor applies a removal in turn, after the work queued before it; until then the
+        # node's timers still fire (on a node about to be destroyed: its publishers gone).
+        applied = self.executor.create_task(lambda: None)
+        while self.context.ok() and not applied.done():
+            self.executor.spin_until_future_complete(applied, timeout_sec=SLICE)
+        self._place_timer()
+
+    def _place_timer(self) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        if self._timer is None and self.nodes:
+            node = self.nodes[0]
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._timer = (node, node.create_timer(SLICE, self._end_slice, clock=steady))
+
+    def _end_slice(self) -> None:
+        if self._slice_end is not None and not self._slice_end.done():
+            self._slice_end.set_result(None)
+
+    def run(self, done: Callable[[], bool]) -> None:
+        """Spin until ``done()`` or the context's shutdown."""
+        from rclpy.task import Future
+
+        while self.context.ok() and not done():
+            self._slice_end = Future()
+            self.executor.spin_until_future_complete(self._slice_end, timeout_sec=SLICE)
+
+    def close(self) -> None:
+        if self._timer is not None:
+            self._timer[0].destroy_timer(self._timer[1])
+            self._timer = None
+        self.executor.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_nodes(nodes, context, done: Callable[[], bool]) -> None:
+    """Spin ``nodes`` until ``done()`` or shutdown, once (see Spinner)."""
+    with Spinner(context, nodes) as spinner:
+        spinner.run(done)
 
 
 def node_arguments(prog: str, description: str, argv, *flags):

@@ -26,7 +26,7 @@ from sample_consensus.plant import PlantNode
 from sample_consensus.protocol import experiment_overrides
 from sample_consensus.robots import hand_point
 from sample_consensus.schedule import draw_schedule, initial_state
-from sample_consensus.spin import run_nodes
+from sample_consensus.spin import Spinner
 from sample_consensus.supervisor import SupervisorNode
 from sample_consensus.topology import laplacian
 
@@ -82,20 +82,24 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
         if watch_plants is not None:
             watch_plants(plants)
         deadline = time.monotonic() + timeout
-        run_nodes([*nodes, *team], context,
-                  lambda: (until or (lambda s: s.done))(supervisor) or time.monotonic() > deadline)
-        assert time.monotonic() < deadline, f"the robot team did not end within {timeout} s"
-        if silence_supervisor:
-            nodes.remove(supervisor)
-            supervisor.destroy_node()
-            run_nodes([*nodes, *team], context, lambda: all(a.finished for a in agents)
-                      or time.monotonic() > deadline)
-            assert time.monotonic() < deadline, f"the agents did not end within {timeout} s"
-        for node in team:
-            node.destroy_node()
-        team = []
-        end = time.monotonic() + 0.5
-        run_nodes(nodes, context, lambda: time.monotonic() > end)
+        # one executor throughout: a new one would not see what the last left queued
+        with Spinner(context, [*nodes, *team]) as spinner:
+            spinner.run(lambda: (until or (lambda s: s.done))(supervisor)
+                        or time.monotonic() > deadline)
+            assert time.monotonic() < deadline, f"the robot team did not end within {timeout} s"
+            if silence_supervisor:
+                spinner.remove(supervisor)
+                nodes.remove(supervisor)
+                supervisor.destroy_node()
+                spinner.run(lambda: all(a.finished for a in agents)
+                            or time.monotonic() > deadline)
+                assert time.monotonic() < deadline, f"the agents did not end within {timeout} s"
+            for node in team:
+                spinner.remove(node)
+                node.destroy_node()
+            team = []
+            end = time.monotonic() + 0.5
+            spinner.run(lambda: time.monotonic() > end)
         return supervisor, plants, agents
     finally:
         for node in [*nodes, *team]:

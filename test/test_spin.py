@@ -70,3 +70,48 @@ def test_an_overloaded_executor_ends_on_sigterm():
             process.kill()
             process.wait(10)
     assert code == 130, (code, out, err)
+
+
+def test_a_second_run_of_the_same_nodes_handles_what_the_first_left_queued():
+    """
+    Messages that came while the first run still had work queued are handled by the second.
+
+    Found as a robot team's test that saw a stale command last: its run_nodes made a new
+    executor per phase, and the events of the messages the old one had queued died with it,
+    so the subscriber lagged behind its topic from then on (the robot's "stand still" unread).
+    """
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from std_msgs.msg import Int64
+
+    from sample_consensus.spin import Spinner
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        sender = rclpy.create_node("sender", context=context)
+        receiver = rclpy.create_node("receiver", context=context)
+        handled, sent = [], []
+
+        def handle(msg):   # 5 ms each, while 20 come every 20 ms: the queue grows
+            handled.append(msg.data)
+            time.sleep(0.005)
+        receiver.create_subscription(Int64, "numbers", handle, QoSProfile(depth=10000))
+        publisher = sender.create_publisher(Int64, "numbers", QoSProfile(depth=10000))
+
+        def burst():
+            for _ in range(20):
+                sent.append(len(sent))
+                publisher.publish(Int64(data=sent[-1]))
+        sender.create_timer(0.02, burst)
+        with Spinner(context, [sender, receiver]) as spinner:
+            spinner.run(lambda: len(handled) >= 20)
+            assert len(handled) < len(sent), "the first run left nothing queued: no test"
+            spinner.remove(sender)
+            sender.destroy_node()
+            deadline = time.monotonic() + 20.0
+            spinner.run(lambda: len(handled) == len(sent) or time.monotonic() > deadline)
+        receiver.destroy_node()
+        assert handled == sent
+    finally:
+        rclpy.try_shutdown(context=context)
