@@ -1,21 +1,25 @@
 """
 Samples per second of the distributed system, next to the reference simulator on the same work.
 
-    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000] [--only 5,10]
-                                           [--namespaces]
+    python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000]
+                                           [--large-steps 200] [--only 5,10] [--namespaces]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
-its own): N = 5, 10, 20 agents with one process each, and Example 2 (N = 100, ten agents per
-process). "rate" counts samples from sample 0 to the last; "total" adds process start-up and
-discovery. The simulator row is one run of the same config and seed, timed in this process.
-"ceiling" is the bare message pattern of the same N, measured in the same run
-(message_ceiling.py: the same processes, topics and deliveries with nothing computed), and
-"of ceiling" the system's share of it: what is left to gain without changing the protocol.
+its own): N = 5, 10, 20 agents with one process each, Example 2 (N = 100, ten agents per
+process) and N = 1000 in ten processes. "rate" counts samples from sample 0 to the last;
+"start" is the time from the launch to sample 0 (process start-up and discovery), "total" the
+whole run. The simulator column is one run of the same config and seed, timed in this process.
+"ceiling" is the bare message pattern of the same deliveries, measured in the same run
+(message_ceiling.py: as many worker processes as the run has agent processes, each sending one
+state message a round, as a process sends all its agents' states in one), and "of ceiling" the
+system's share of it: what is left to gain without changing the protocol. "MB" is the largest
+resident memory of one agent process (VmHWM, read from /proc while it runs).
 """
 
 import argparse
 import json
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -34,6 +38,52 @@ def simulator_rate(config) -> float:
     start = time.perf_counter()
     simulate(config, gain, transform, runs=1)
     return (config.steps + 1) / (time.perf_counter() - start)
+
+
+def largest_agent_process_mb(marker: str, stop: threading.Event, found: dict) -> None:
+    """Poll /proc for agent processes whose command line holds ``marker``: their peak RSS."""
+    while not stop.wait(0.5):
+        for proc in Path("/proc").iterdir():
+            try:
+                cmdline = (proc / "cmdline").read_bytes()
+                if marker.encode() in cmdline and b"sample_consensus.agent" in cmdline:
+                    status = (proc / "status").read_text()
+                    peak = int(status.split("VmHWM:")[1].split()[0]) / 1024
+                    found[proc.name] = max(found.get(proc.name, 0.0), peak)
+            except (OSError, IndexError, ValueError):
+                continue   # gone meanwhile, or not ours
+
+
+def timed_run(config, per_process: int) -> tuple[dict, float, float, float]:
+    """
+    Run the team once; return (summary, start, MB, off the simulator).
+
+    ``start``: s from the launch to sample 0; ``MB``: the largest agent process; ``off``: the
+    largest difference of its positions and velocities from the simulator's.
+    """
+    import numpy as np
+
+    first = []
+    with tempfile.TemporaryDirectory() as out:
+        stop, memory = threading.Event(), {}
+        watcher = threading.Thread(target=largest_agent_process_mb, args=(out, stop, memory))
+        watcher.start()
+        started = time.monotonic()
+        try:
+            summary = run(config, RunOptions(
+                out=Path(out), agents_per_process=per_process,
+                progress=lambda record: first or first.append(time.monotonic())))
+        finally:
+            stop.set()
+            watcher.join()
+        got = np.load(Path(out) / "trajectories.npz")
+        gain, transform = controller(config.region)
+        expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+        deviation = max(float(np.max(np.abs(got[name] - getattr(expected, name))))
+                        if got[name].shape == getattr(expected, name).shape else float("inf")
+                        for name in ("position", "velocity"))
+    start = first[0] - started if first else float("nan")
+    return summary, start, max(memory.values(), default=float("nan")), deviation
 
 
 def in_process_rate(steps: int) -> float:
@@ -131,7 +181,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--example2-steps", type=int, default=1000)
-    parser.add_argument("--only", help="comma-separated subset of 5,10,20,100")
+    parser.add_argument("--large-steps", type=int, default=200)
+    parser.add_argument("--only", help="comma-separated subset of 5,10,20,100,1000")
     parser.add_argument(
         "--namespaces",
         action="store_true",
@@ -143,28 +194,28 @@ def main():
         (10, 1, args.steps),
         (20, 1, args.steps),
         (100, 10, args.example2_steps),
+        (1000, 100, args.large_steps),
     ]
     if args.only:
         keep = {int(v) for v in args.only.split(",")}
         cases = [case for case in cases if case[0] in keep]
     print(
-        f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'total s':>8} "
-        f"{'simulator /s':>12} {'ratio':>6} "
-        f"{'ceiling /s':>10} {'of ceiling':>10}"
+        f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'start s':>8} "
+        f"{'total s':>8} {'MB':>5} {'simulator /s':>12} {'ratio':>6} "
+        f"{'ceiling /s':>10} {'of ceiling':>10} {'off simulator':>13}"
     )
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
-        with tempfile.TemporaryDirectory() as out:
-            summary = run(config, RunOptions(out=Path(out), agents_per_process=per_process))
+        summary, start, megabytes, deviation = timed_run(config, per_process)
         reference = simulator_rate(config)
         rate = summary["samples_per_second"]
-        bare = ceiling(agents) if per_process == 1 else None
-        share = f"{bare:>10.1f} {100 * rate / bare:>9.0f}%" if bare else f"{'-':>10} {'-':>10}"
+        bare = ceiling(-(-agents // per_process))
         print(
             f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} "
-            f"{rate:>9.1f} "
-            f"{summary['launcher']['total_wall_time_s']:>8.1f} {reference:>12.0f} "
-            f"{reference / rate:>6.0f}x {share}",
+            f"{rate:>9.1f} {start:>8.1f} "
+            f"{summary['launcher']['total_wall_time_s']:>8.1f} {megabytes:>5.0f} "
+            f"{reference:>12.0f} {reference / rate:>6.0f}x {bare:>10.1f} "
+            f"{100 * rate / bare:>9.0f}% {deviation:>13.1e}",
             flush=True,
         )
     if not args.only or "10" in args.only.split(","):
@@ -174,8 +225,9 @@ def main():
             "samples/s"
         )
     print(
-        "targets: 10 agents in 10 processes >= 300 samples/s; Example 2 (100 agents, 1000 "
-        "samples) < 120 s total"
+        "targets: 10 agents in 11 processes >= 60% of the ceiling; Example 2 (100 agents in 10 "
+        "processes) >= 100 samples/s and < 20 s total; 1000 agents in 10 processes: 200 samples, "
+        "equal to the simulator"
     )
     if args.namespaces:
         across_namespaces(args.steps)

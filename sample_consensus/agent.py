@@ -70,8 +70,9 @@ class AgentNode(Node):
             external=_plant(protocol.declare_checked(self, "plant", "internal", str)),
         )
         self.machine = None                              # set by the host that feeds this agent
+        self.publish_states = None                       # the host's: alone, by state_publisher
         self.log_limiter = protocol.LogLimiter()
-        self.state_publisher = self.create_publisher(
+        self.state_publisher = None if shared else self.create_publisher(
             JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS
         )
         self.status_publisher = self.create_publisher(
@@ -104,15 +105,7 @@ class AgentNode(Node):
         if isinstance(action, HoldInput) and self.robot is not None:
             self.robot.hold(action, self.machine.state)
         elif isinstance(action, PublishState):
-            self.state_publisher.publish(
-                protocol.state_message(
-                    self.agent_id,
-                    action.stamp_ns,
-                    action.state,
-                    action.held_input,
-                    self.machine.layout,
-                )
-            )
+            self.publish_states([action])
         elif isinstance(action, Report):
             self.status_publisher.publish(protocol.report_message(
                 self.machine.name, action, self.get_fully_qualified_name()))
@@ -147,6 +140,8 @@ class AgentHost(Node):
     """
     The subscriptions of one process's agents: each message is decoded and checked once.
 
+    It publishes their states: a lone agent's as its own message, several agents' of one t_k in
+    one message (protocol.batch_message), so a sample costs a delivery per process and reader.
     Before the start it tells the machines whether its readers have matched every publisher they
     need and how many readers each agent's state publisher has matched (a reliable volatile
     writer sends nothing to a reader it has not matched yet); the supervisor starts once every
@@ -164,7 +159,11 @@ class AgentHost(Node):
         super().__init__(self.machine.name, context=context, cli_args=own_name(self.machine.name))
         for agent, machine in zip(agents, self.machine.agents):
             agent.machine = machine
+            agent.publish_states = self.publish_states
         self.layout = self.machine.agents[0].layout
+        self.state_publisher = None if len(agents) == 1 else self.create_publisher(
+            JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        self.writer = agents[0] if self.state_publisher is None else self   # of the states
         self.sample_subscription = self.create_subscription(
             UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS)
         self.topology_subscription = self.create_subscription(
@@ -185,29 +184,51 @@ class AgentHost(Node):
     def done(self) -> bool:
         return self.machine.done
 
-    def _apply(self, actions) -> None:
+    def publish_states(self, actions) -> None:
+        """Publish PublishState ``actions``: one message per t_k, each agent's newest state."""
+        by_stamp: dict[int, dict] = {}
         for action in actions:
-            if action.agent_id is None:   # the process's own: its heartbeat, an intruder
+            by_stamp.setdefault(action.stamp_ns, {})[action.agent_id] = action
+        for stamp_ns, newest in by_stamp.items():
+            if self.state_publisher is None:
+                for action in newest.values():
+                    self.agents[action.agent_id].state_publisher.publish(protocol.state_message(
+                        action.agent_id, stamp_ns, action.state, action.held_input, self.layout))
+            else:
+                self.state_publisher.publish(protocol.batch_message(
+                    self.machine.name, stamp_ns,
+                    [(a.agent_id, a.state, a.held_input) for a in newest.values()], self.layout))
+
+    def _apply(self, actions) -> None:
+        states = []
+        for action in actions:
+            if isinstance(action, PublishState):
+                states.append(action)
+            elif action.agent_id is None:   # the process's own: its heartbeat, an intruder
                 self.status_publisher.publish(protocol.report_message(
                     self.machine.name, action, self.get_fully_qualified_name()))
                 if action.level != Level.OK:
                     self.get_logger().warning(f"{action.message}: {dict(action.values)}")
             else:
                 self.agents[action.agent_id].apply(action)
+        if states:
+            self.publish_states(states)
 
     def _tick(self) -> None:
         actions = self.machine.on_tick(self.seconds())
         if not any(machine.started for machine in self.machine.agents):
-            matched = (self.state_subscription.get_publisher_count() >= self.config.agents
+            # how many state writers there are (one per process) only the supervisor can tell
+            matched = (self.state_subscription.get_publisher_count() >= 1
                        and self.sample_subscription.get_publisher_count() >= 1
                        and self.topology_subscription.get_publisher_count() >= 1
                        and self.run_subscription.get_publisher_count() >= 1
                        and all(agent.robot.ready() for agent in self.agents.values()
                                if agent.robot is not None))
-            readers = [
-                agent.state_publisher.get_subscription_count() for agent in self.agents.values()
-            ]
-            actions += self.machine.on_discovery(matched, readers)
+            writer = self.state_publisher or self.writer.state_publisher
+            actions += self.machine.on_discovery(
+                matched, [writer.get_subscription_count()] * len(self.agents),
+                self.state_subscription.get_publisher_count(),
+                self.writer.get_fully_qualified_name())
         self._apply(actions)
 
     def _check_graph(self) -> None:
@@ -244,13 +265,14 @@ class AgentHost(Node):
 
     def _on_state(self, data: bytes) -> None:
         try:
-            index, stamp_ns, values = protocol.decode_serialized_state(
+            stamp_ns, states = protocol.decode_serialized_states(
                 data, self.config.agents, self.layout
             )
         except InputError as error:
             self._apply(self.machine.each("on_malformed", "malformed state", str(error)))
             return
-        self._apply(self.machine.each("on_state", index, stamp_ns, values))
+        for index, values in states:
+            self._apply(self.machine.each("on_state", index, stamp_ns, values))
 
 
 def host_agents(ids, context, parameter_overrides=(),

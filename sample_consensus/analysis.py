@@ -20,7 +20,7 @@ from .lockstep import Phase, RunStatus
 from .schedule import draw_schedule
 from .simulate import state_disagreement, state_lyapunov
 from .timing import decode_timing, timing_summary
-from .state_layout import StateLayout
+from .state_layout import StateLayout, agent_parts
 from .yamlfile import read_yaml
 
 
@@ -63,6 +63,7 @@ class RecordedRun:
     # (t ns, agent) -> (p, v, u)
     states: dict[tuple[int, int], tuple] = field(default_factory=dict)
     duplicates: int = 0
+    malformed_states: int = 0    # recorded state messages that name no whole agent
     outcome: str = ""
     time_scale: float = 1.0
     timing: list = field(default_factory=list)   # robots': (agent, k, sampled ns, command ns)
@@ -145,10 +146,17 @@ def read_run(folder: str | Path) -> RecordedRun:
             run.topologies[topology_id] = (t, weights)
         elif topic.endswith("/states"):
             t = _nanoseconds(msg.header.stamp)
-            agent = int(msg.header.frame_id.rsplit("_", 1)[1])
-            if (t, agent) in run.states:
-                run.duplicates += 1
-            run.states[(t, agent)] = (list(msg.position), list(msg.velocity), list(msg.effort))
+            try:
+                parts = agent_parts(msg.header.frame_id, list(msg.name), msg.position,
+                                    msg.velocity, msg.effort, run.config.agents,
+                                    StateLayout.of(run.config))
+            except InputError:
+                run.malformed_states += 1   # recorded as it came: a foreign or broken sender
+                continue
+            for agent, *arrays in parts:
+                if (t, agent) in run.states:
+                    run.duplicates += 1
+                run.states[(t, agent)] = tuple(arrays)
         elif topic.endswith("/timing"):
             try:
                 run.timing.append(decode_timing(msg.name, msg.message,
@@ -190,6 +198,7 @@ def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
         "samples_with_missing_states": missing,
         "missing_sample_indices": gaps,
         "duplicate_states": run.duplicates,
+        "malformed_states": run.malformed_states,
         "final_disagreement": float(d[complete][-1]) if complete.any() else None,
         "disagreement": d.tolist(),
         "lyapunov": v.tolist(),

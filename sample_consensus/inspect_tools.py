@@ -231,11 +231,11 @@ class _TeamView:
         if self.config is None:
             return
         try:
-            index, stamp, values = protocol.decode_state(msg, self.config.agents, self.layout)
+            stamp, decoded = protocol.decode_states(msg, self.config.agents, self.layout)
         except InputError:
             return
         states = self.states.setdefault(stamp, {})
-        states[index] = values
+        states.update(decoded)
         if len(states) == self.config.agents:
             self.last_complete = (stamp, states)
             for old in [s for s in self.states if s < stamp]:

@@ -536,10 +536,11 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
 
 
 def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path | None = None,
-                   guests=None, **supervisor_parameters):
+                   guests=None, groups=None, **supervisor_parameters):
     """
     Run the team and the supervisor (and a recorder into ``record``) as nodes of one process.
 
+    ``groups`` are the agent ids of each host, as of a process each (default: one for all).
     ``guests(context)`` may add nodes of its own (the tests' hostile publishers). Returns the
     finished SupervisorNode (its report and trajectories); raises TimeoutError when the run does
     not end within ``timeout`` seconds. Uses a private rclpy context.
@@ -568,8 +569,9 @@ def run_in_process(config: ExperimentConfig, timeout: float = 60.0, record: Path
             extra.append(Parameter("observers", value=["recorder"]))
         supervisor = SupervisorNode(context=context, parameter_overrides=overrides + extra)
         nodes.append(supervisor)
-        host, agents = host_agents(range(config.agents), context, overrides)
-        nodes.extend([host, *agents])
+        for ids in groups or [range(config.agents)]:
+            host, agents = host_agents(list(ids), context, overrides)
+            nodes.extend([host, *agents])
         if guests is not None:
             nodes.extend(guests(context))
         deadline = time.monotonic() + timeout

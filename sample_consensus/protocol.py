@@ -12,10 +12,13 @@ topic (absolute)           type                               QoS               
 /consensus/topology        sensor_msgs/Image (64FC1, N x N)   reliable, transient, 64    supervisor
                            stamp: t it takes effect, frame
                            topology/<id>
-/consensus/states          sensor_msgs/JointState             reliable, volatile, 64     agents
-                           stamp t_k, frame agent_<i>, one
+/consensus/states          sensor_msgs/JointState             reliable, volatile, 64     agent
+                           stamp t_k, frame agent_<i>, one                               processes
                            joint per axis: p, v, held input
-                           (other models: state_layout.py)
+                           (other models: state_layout.py);
+                           a process of several agents: one
+                           message per t_k, frame its name,
+                           joints agent_<i>/x, agent_<i>/y
 /consensus/agent_status    diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     agents
 /consensus/run_status      diagnostic_msgs/DiagnosticStatus   reliable, transient, 1     supervisor
 /consensus/timing          diagnostic_msgs/DiagnosticStatus   reliable, volatile, 64     agents on
@@ -60,10 +63,9 @@ from .lockstep import (
     Level,
     Report,
     RunStatus,
-    agent_index,
     agent_name,
 )
-from .state_layout import StateLayout
+from .state_layout import StateLayout, agent_parts
 
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
@@ -209,46 +211,57 @@ def state_message(
     return msg
 
 
-def decode_state(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, int, list]:
-    """(agent index, stamp ns, flat state values), or InputError saying what is wrong."""
-    return _checked_state(
-        msg.header.frame_id,
-        nanoseconds(msg.header.stamp),
-        msg.position,
-        msg.velocity,
-        agents,
-        layout,
-    )
-
-
-def decode_serialized_state(
-    data: bytes, agents: int, layout: StateLayout
-) -> tuple[int, int, list]:
+def batch_message(host: str, stamp_ns: int, parts, layout: StateLayout) -> JointState:
     """
-    Decode a state taken as bytes (a subscription with raw=True), as ``decode_state``.
+    Encode the samples at t_k of a process's agents, ``parts`` = [(index, state, held input)].
+
+    One message for all: frame ``host``, agent i's joints named ``agent_<i>/x``, ``agent_<i>/y``,
+    ..., its values at the same places of position, velocity and effort.
+    """
+    msg = JointState()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.header.frame_id = host
+    position, velocity, effort = [], [], []
+    for index, state, held_input in parts:
+        msg.name.extend(layout.joint_names_of(agent_name(index)))
+        p, v, e = layout.encode(state, held_input)
+        position += p
+        velocity += v
+        effort += e
+    msg.position, msg.velocity, msg.effort = position, velocity, effort
+    return msg
+
+
+def decode_states(msg: JointState, agents: int, layout: StateLayout) -> tuple[int, list]:
+    """(stamp ns, [(agent index, flat state values)]), or InputError saying what is wrong."""
+    return _checked_states(msg.header.frame_id, nanoseconds(msg.header.stamp), msg.name,
+                           msg.position, msg.velocity, agents, layout)
+
+
+def decode_serialized_states(data: bytes, agents: int, layout: StateLayout) -> tuple[int, list]:
+    """
+    Decode states taken as bytes (a subscription with raw=True), as ``decode_states``.
 
     The agents and the supervisor read every state of every sample, and skip building a message
     object.
     """
     fields = decode_joint_state(data)
-    return _checked_state(
-        fields.frame_id, fields.stamp_ns, fields.position, fields.velocity, agents, layout
-    )
+    return _checked_states(fields.frame_id, fields.stamp_ns, fields.name, fields.position,
+                           fields.velocity, agents, layout)
 
 
-def _checked_state(
-    frame: str, stamp_ns: int, position, velocity, agents: int, layout: StateLayout
-):
-    index = agent_index(frame, agents)
-    if index is None:
-        raise InputError(f"state: frame_id {frame!r} is not an agent of a team of {agents}")
+def _checked_states(frame: str, stamp_ns: int, names, position, velocity, agents: int,
+                    layout: StateLayout) -> tuple[int, list]:
     if stamp_ns < 0:
-        raise InputError(f"state from {frame}: negative stamp")
-    try:
-        values = layout.decode(position, velocity)
-    except InputError as error:
-        raise InputError(f"state from {frame}: {error}") from None
-    return index, stamp_ns, values
+        raise InputError(f"state from {frame[:40]}: negative stamp")
+    parts = agent_parts(frame, names, position, velocity, (), agents, layout)
+    states = []
+    for index, p, v, _ in parts:
+        try:
+            states.append((index, layout.decode(p, v)))
+        except InputError as error:
+            raise InputError(f"state from {agent_name(index)}: {error}") from None
+    return stamp_ns, states
 
 
 class LogLimiter:

@@ -49,7 +49,7 @@ class RecorderNode(Node):
         self.sample_stamps: dict[int, int] = {}
         self._finished_at: float | None = None
         self.done = False
-        self.ready = False
+        self.reported_writers = None   # the state writers matched when it last said 'ready'
         self.subscriptions_by_topic = {}
         for topic, msg_type, writer_qos, reader_qos in protocol.system_topics():
             self.bag.add_topic(topic, protocol.type_name(msg_type), [qos_dict(writer_qos)])
@@ -107,18 +107,21 @@ class RecorderNode(Node):
             self.final_sample = status.sample
 
     def _watch(self) -> None:
-        if not self.ready and self.agents is not None:
+        if self.agents is not None and self._finished_at is None:
+            # said again as more state writers match: the supervisor knows how many there are
             subs = self.subscriptions_by_topic
-            if (subs[protocol.STATES_TOPIC].get_publisher_count() >= self.agents
+            writers = subs[protocol.STATES_TOPIC].get_publisher_count()
+            if (writers >= 1 and writers != self.reported_writers
                     and subs[protocol.SAMPLE_TOPIC].get_publisher_count() >= 1
                     and subs[protocol.TOPOLOGY_TOPIC].get_publisher_count() >= 1):
-                self.ready = True
+                self.reported_writers = writers
                 self.status_publisher.publish(
                     protocol.status_message(
                         self.get_name(),
                         "ready",
                         node=self.get_fully_qualified_name(),
                         observer="true",
+                        state_writers=str(writers),
                     )
                 )
         if self._finished_at is not None:

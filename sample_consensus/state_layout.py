@@ -9,6 +9,10 @@ joint per axis and state, named "x/0", "x/1", ...: ``position`` carries the stat
 ``velocity`` and ``effort`` are empty. Decoded, a state is always the flat list of its values,
 axis by axis: (x_0, x_1, ..., y_0, ...).
 
+A process with several agents sends their states of one t_k in one message: its frame is the
+process's name (agent_host_0), agent i's joints are named agent_<i>/x, agent_<i>/y, ... and fill
+the same places of the arrays (``agent_parts`` splits both kinds).
+
 The agents, the supervisor, the inspector and the bag analysis all read states through this.
 """
 
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .lockstep import agent_index
 
 AXES = ("x", "y", "z")
 
@@ -51,6 +56,10 @@ class StateLayout:
             if self.per_axis
             else [f"{axis}/{c}" for axis in axes for c in range(self.states)]
         )
+
+    def joint_names_of(self, agent: str) -> list[str]:
+        """Name ``agent``'s joints in a process's message of several agents: agent_3/x, ..."""
+        return [f"{agent}/{joint}" for joint in self.joint_names()]
 
     def encode(self, state: np.ndarray, held_input: np.ndarray) -> tuple[list, list, list]:
         """Return (position, velocity, effort) of a state (dims, n) and a held input (dims, m)."""
@@ -88,3 +97,37 @@ class StateLayout:
     def array(self, values) -> np.ndarray:
         """Return a decoded state as (dimensions, n)."""
         return np.asarray(values, dtype=float).reshape(self.dimensions, self.states)
+
+
+def agent_parts(frame: str, names, position, velocity, effort, agents: int,
+                layout: StateLayout) -> list[tuple[int, list, list, list]]:
+    """
+    Split a state message into [(agent index, position, velocity, effort)], or InputError.
+
+    A lone agent's message (frame ``agent_<i>``) is one part; a batch (state_message,
+    batch_message) one per agent its joints name, each agent at most once, in full.
+    """
+    index = agent_index(frame, agents)
+    if index is not None:
+        return [(index, list(position), list(velocity), list(effort))]
+    joints = layout.joint_names()
+    count = len(names)
+    if count == 0 or count % len(joints) or len(names) > agents * len(joints):
+        raise InputError(f"state: frame_id {frame[:40]!r} is not an agent of a team of {agents}, "
+                         f"nor are its {count} joints {len(joints)} for each of some agents")
+    for name, values in (("position", position), ("velocity", velocity), ("effort", effort)):
+        if len(values) not in (0, count):
+            raise InputError(f"state from {frame[:40]}: {len(values)} values of {name} for "
+                             f"{count} joints")
+    parts, seen = [], set()
+    for start in range(0, count, len(joints)):
+        owner = names[start].split("/", 1)[0]
+        index = agent_index(owner, agents)
+        if index is None or index in seen or list(
+                names[start:start + len(joints)]) != layout.joint_names_of(owner):
+            raise InputError(f"state from {frame[:40]}: joints {names[start][:40]!r}... are not "
+                             f"{joints} of one agent of a team of {agents}, once")
+        seen.add(index)
+        block = slice(start, start + len(joints))
+        parts.append((index, list(position[block]), list(velocity[block]), list(effort[block])))
+    return parts

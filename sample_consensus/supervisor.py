@@ -186,13 +186,15 @@ class SupervisorNode(Node):
 
     def _on_state(self, data: bytes) -> None:
         try:
-            index, stamp_ns, values = protocol.decode_serialized_state(
+            stamp_ns, states = protocol.decode_serialized_states(
                 data, self.machine.config.agents, self.machine.layout
             )
         except InputError as error:
             self._apply(self.machine.on_malformed_state(str(error)))
             return
-        self._apply(self.machine.on_state(index, stamp_ns, values, self.seconds()))
+        now = self.seconds()
+        for index, values in states:
+            self._apply(self.machine.on_state(index, stamp_ns, values, now))
 
     # --- outputs ------------------------------------------------------------------------------
 

@@ -25,12 +25,30 @@ from processes import end, processes_mentioning
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """Record a short in-process run, 2-D, switching every 3 samples."""
+    """
+    Record a short in-process run, 2-D, switching every 3 samples.
+
+    Agent 0 alone in its process, 1 to 3 in another: both kinds of state message are recorded.
+    """
     config = from_mapping(dict(agents=4, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                                switch_every=3, steps=40, seed=13))
     bag = tmp_path_factory.mktemp("bags") / "run"
-    supervisor = run_in_process(config, timeout=60, record=bag)
+    supervisor = run_in_process(config, timeout=60, record=bag, groups=[[0], [1, 2, 3]])
     return config, bag, supervisor.trajectories()
+
+
+def _by_agent(states, t, msg):
+    """
+    Add a message's states by (t ns, agent name), by the documented joint names alone.
+
+    A lone agent's joints are x, y in its frame agent_<i>; a process's, agent_<i>/x, agent_<i>/y.
+    """
+    names = list(msg.name)
+    owners = [name.split("/")[0] if "/" in name else msg.header.frame_id for name in names]
+    for owner in dict.fromkeys(owners):
+        places = [j for j, o in enumerate(owners) if o == owner]
+        states[(t, owner)] = ([msg.position[j] for j in places],
+                              [msg.velocity[j] for j in places])
 
 
 def _states_mcap(bag):
@@ -42,8 +60,7 @@ def _states_mcap(bag):
             stream, decoder_factories=[DecoderFactory()]
         ).iter_decoded_messages():
             if channel.topic == "/consensus/states":
-                t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-                states[(t, msg.header.frame_id)] = (list(msg.position), list(msg.velocity))
+                _by_agent(states, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, msg)
     return states
 
 
@@ -58,8 +75,7 @@ def _states_rosbags(bag):
         connections = [c for c in reader.connections if c.topic == "/consensus/states"]
         for connection, _, raw in reader.messages(connections=connections):
             msg = store.deserialize_cdr(raw, connection.msgtype)
-            t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-            states[(t, msg.header.frame_id)] = (list(msg.position), list(msg.velocity))
+            _by_agent(states, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, msg)
         # and every other topic decodes too
         for connection, _, raw in reader.messages(
             connections=[c for c in reader.connections if c not in connections]
@@ -91,7 +107,7 @@ def test_metadata_counts_types_and_provenance(recorded):
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["storage_identifier"] == "mcap" and info["version"] == 9
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
-    assert topics["/consensus/states"]["message_count"] == (config.steps + 1) * config.agents
+    assert topics["/consensus/states"]["message_count"] == (config.steps + 1) * 2   # processes
     assert topics["/consensus/states"]["topic_metadata"]["type"] == "sensor_msgs/msg/JointState"
     assert topics["/consensus/sample"]["message_count"] == config.steps + 1
     assert info["message_count"] == sum(t["message_count"] for t in topics.values())
@@ -130,7 +146,7 @@ def test_analysis_reports_missing_states(recorded, tmp_path):
                 writer.add_topic(channel.topic, schema.name, [])
             if (
                 channel.topic == "/consensus/states"
-                and b"agent_2" in message.data
+                and b"agent_0" in message.data   # the lone agent's own messages
                 and message.log_time % 3 == 0
             ):
                 continue
@@ -138,7 +154,7 @@ def test_analysis_reports_missing_states(recorded, tmp_path):
     writer.close()
     report = analyze(cut)
     assert report["samples_with_missing_states"]
-    assert all(missing == [2] for missing in report["samples_with_missing_states"].values())
+    assert all(missing == [0] for missing in report["samples_with_missing_states"].values())
 
 
 def _launch(config_path, out, bag, *extra):

@@ -17,8 +17,10 @@ from std_msgs.msg import UInt64MultiArray
 from sample_consensus import protocol
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
+from sample_consensus.errors import InputError
 from sample_consensus.launch import run_in_process, wait_until_started
 from sample_consensus.simulate import simulate
+from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
 
 CONFIG = dict(
@@ -81,19 +83,20 @@ class Intruder(Node):
 
     def on_state(self, msg):
         key = (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if (
-            msg.header.frame_id.startswith("agent_")
-            and key not in self.echoed
-            and len(msg.position) == 2
-            and all(np.isfinite(msg.position))
-        ):
+        try:   # a real agent's or process's message (the team has 5 agents, 2-D)
+            protocol.decode_states(msg, 5, StateLayout(2, 2, 1))
+        except InputError:
+            return
+        if key not in self.echoed:
             self.echoed.add(key)
-            self.publisher.publish(msg)  # an exact duplicate of a real agent's sample
+            self.publisher.publish(msg)  # an exact duplicate of a real sample's states
 
 
 def test_hostile_states_are_dropped_and_change_nothing():
+    """Three senders of states: an echo can come while a reader still waits for another."""
     config = from_mapping(CONFIG)
-    supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context)])
+    supervisor = run_in_process(config, timeout=60, guests=lambda context: [Intruder(context)],
+                                groups=[[0], [1, 2], [3, 4]])
     assert supervisor.report["outcome"] == "finished"
     matches_simulator(supervisor, config)
     dropped = supervisor.report["dropped_messages"]

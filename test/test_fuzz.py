@@ -121,7 +121,7 @@ def test_state_decoder(frame, position, velocity, sec, nanosec):
     msg.header.frame_id = frame
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     try:
-        index, stamp, values = protocol.decode_state(msg, 4, StateLayout(2, 2, 1))
+        stamp, [(index, values)] = protocol.decode_states(msg, 4, StateLayout(2, 2, 1))
     except InputError:
         return
     assert 0 <= index < 4 and len(values) == 4 and all(map(math.isfinite, values))
@@ -129,11 +129,42 @@ def test_state_decoder(frame, position, velocity, sec, nanosec):
     assert stamp == sec * 10**9 + nanosec
 
 
+joint_names = st.sampled_from([
+    "agent_0/x", "agent_0/y", "agent_1/x", "agent_1/y", "agent_7/x", "x", "y", "agent_1/z",
+    "agent_01/x", "/x", ""])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(["agent_host_0", "agent_2", "", "agent_9"]),
+       st.lists(joint_names, max_size=8), st.lists(floats, max_size=8),
+       st.lists(floats, max_size=8), st.booleans())
+def test_batch_decoder(frame, names, position, velocity, raw):
+    """Refused, or one whole agent's finite state per part, each agent once, as sent."""
+    msg = JointState(name=names, position=position, velocity=velocity)
+    msg.header.frame_id = frame
+    try:
+        if raw:
+            stamp, states = protocol.decode_serialized_states(
+                serialize_message(msg), 4, StateLayout(2, 2, 1))
+        else:
+            stamp, states = protocol.decode_states(msg, 4, StateLayout(2, 2, 1))
+    except InputError:
+        return
+    indices = [index for index, _ in states]
+    assert len(set(indices)) == len(indices) and all(0 <= i < 4 for i in indices)
+    for place, (index, values) in enumerate(states):
+        assert len(values) == 4 and all(map(math.isfinite, values))
+        if frame != "agent_2":
+            assert names[2 * place:2 * place + 2] == [f"agent_{index}/x", f"agent_{index}/y"]
+            assert values == [position[2 * place], velocity[2 * place],
+                              position[2 * place + 1], velocity[2 * place + 1]]
+
+
 def test_a_fuzzed_agent_state_example_is_refused_clearly():
     msg = JointState(position=[1.0, float("nan")], velocity=[0.0, 0.0])
     msg.header.frame_id = "agent_1"
     try:
-        protocol.decode_state(msg, 4, StateLayout(2, 2, 1))
+        protocol.decode_states(msg, 4, StateLayout(2, 2, 1))
     except InputError as error:
         assert "must be finite" in str(error)
     else:

@@ -144,6 +144,42 @@ def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, 
     assert_inputs_match_reference(config, record)
 
 
+def test_the_start_waits_until_every_reader_has_matched_every_process_s_state_writer():
+    """
+    Agent 0 alone, agents 1 and 2 in one process: two state writers, one per process.
+
+    Only the supervisor can count them (from the ready reports); a process whose reader has
+    matched one holds the start, as does the supervisor's own reader, until they match both.
+    """
+    from sample_consensus.lockstep import READY
+    from sample_consensus.lockstep.supervisor import SupervisorMachine
+
+    supervisor = SupervisorMachine(team(3, steps=2), now=0.0)
+
+    def ready(i, host, writer, writers):
+        supervisor.on_agent_status(
+            f"agent_{i}", READY, Level.OK,
+            dict(host=host, state_readers="3", state_writers=str(writers), writer=writer),
+            0.0, node=f"/agent_{i}")
+
+    ready(0, "agent_host_0", "/agent_0", 2)
+    for i in (1, 2):
+        ready(i, "agent_host_1", "/agent_host_1", 1)   # has not matched agent 0's writer yet
+    supervisor.on_tick(0.1, 2, 2, 2)
+    assert supervisor.phase == Phase.WAITING
+    for i in (1, 2):
+        ready(i, "agent_host_1", "/agent_host_1", 2)
+    supervisor.on_tick(0.2, 2, 2, 1)                  # our own reader: one of two
+    assert supervisor.phase == Phase.WAITING
+    supervisor.on_tick(0.3, 2, 2, 2)
+    assert supervisor.phase == Phase.RUNNING
+    # and the graph may show those two nodes on the states topic, no other
+    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1"]})
+    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1", "/agent_1"]})
+    assert [e["node"] for e in supervisor.events if e["event"] == "foreign publisher"] == [
+        "/agent_1"]
+
+
 def replay(net, data):
     """Replay any message sent so far, as a hostile writer of its own."""
     sent = [m for queue in net.channels.values() for m in queue]

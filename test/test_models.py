@@ -34,7 +34,7 @@ def test_state_layout_round_trip_and_joint_state_convention(dimensions, states, 
         len(array) in (0, len(msg.name)) for array in (msg.position, msg.velocity, msg.effort)
     )
     assert len(set(msg.name)) == len(msg.name)
-    index, stamp_ns, values = protocol.decode_state(msg, 3, layout)
+    stamp_ns, [(index, values)] = protocol.decode_states(msg, 3, layout)
     assert (index, stamp_ns) == (2, 5) and values == state.ravel().tolist()
     if layout.per_axis:  # one joint per axis, the held input as effort
         assert (
@@ -44,15 +44,48 @@ def test_state_layout_round_trip_and_joint_state_convention(dimensions, states, 
         assert list(msg.position) == state[:, 0].tolist()
 
 
+@pytest.mark.parametrize("dimensions,states,inputs", [(2, 2, 1), (1, 1, 1), (2, 3, 1)])
+def test_a_batch_of_a_process_s_agents_decodes_to_each_agent_s_own_state(
+        dimensions, states, inputs):
+    """One message for agents 4, 0 and 2: each decodes as its lone message would."""
+    layout = StateLayout(dimensions, states, inputs)
+    rng = np.random.default_rng(dimensions + states)
+    parts = [(i, rng.normal(size=(dimensions, states)), rng.normal(size=(dimensions, inputs)))
+             for i in (4, 0, 2)]
+    batch = protocol.batch_message("agent_host_0", 7, parts, layout)
+    assert batch.name[:len(layout.joint_names())] == [
+        f"agent_4/{joint}" for joint in layout.joint_names()]
+    assert all(len(array) in (0, len(batch.name))
+               for array in (batch.position, batch.velocity, batch.effort))
+    lone = [protocol.decode_states(protocol.state_message(i, 7, s, h, layout), 5, layout)
+            for i, s, h in parts]
+    assert protocol.decode_states(batch, 5, layout) == (7, [states for _, [states] in lone])
+
+
+@pytest.mark.parametrize("names, why", [
+    (["agent_1/x", "agent_1/y", "agent_1/x", "agent_1/y"], "once"),
+    (["agent_1/y", "agent_1/x"], "of one agent"),
+    (["agent_1/x", "agent_2/y"], "of one agent"),
+    (["agent_9/x", "agent_9/y"], "of one agent"),
+    (["agent_1/x"], "nor are its 1 joints"),
+    ([], "nor are its 0 joints"),
+])
+def test_a_batch_that_does_not_name_whole_agents_once_is_refused(names, why):
+    msg = JointState(name=names, position=[0.0] * len(names), velocity=[0.0] * len(names))
+    msg.header.frame_id = "agent_host_0"
+    with pytest.raises(InputError, match=why):
+        protocol.decode_states(msg, 3, StateLayout(2, 2, 1))
+
+
 def test_state_layout_refuses_a_state_of_another_model():
     vehicle, double_integrator = StateLayout(2, 3, 1), StateLayout(2, 2, 1)
     msg = protocol.state_message(0, 1, np.zeros((2, 2)), np.zeros((2, 1)), double_integrator)
     with pytest.raises(InputError, match="expected 6 and 0"):
-        protocol.decode_state(msg, 3, vehicle)
+        protocol.decode_states(msg, 3, vehicle)
     not_finite = JointState(position=[0.0, 1.0, float("nan")] * 2)
     not_finite.header.frame_id = "agent_1"
     with pytest.raises(InputError, match="must be finite"):
-        protocol.decode_state(not_finite, 3, vehicle)
+        protocol.decode_states(not_finite, 3, vehicle)
 
 
 def certified_config(model, **extra):

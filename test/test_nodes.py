@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 
 from sample_consensus import protocol
 from sample_consensus.agent import host_agents
@@ -59,6 +60,38 @@ def test_five_agents_match_the_reference_simulator():
     assert_matches_simulator(supervisor, config)
     v = supervisor.trajectories()["lyapunov"][0]
     assert np.all(np.diff(v) < 0)
+
+
+def test_a_team_of_hosts_of_one_three_and_six_agents_equals_the_simulator():
+    """
+    A lone agent's states travel as its own message, the others' as one message per host.
+
+    Every reader takes both kinds. Equal to rounding, not to the bit: the simulator multiplies by
+    the Laplacian (numpy's order of summation), an agent sums its neighbours' terms itself.
+    """
+    config = from_mapping(dict(agents=10, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=12.0,
+                               switch_every=3, steps=60, seed=5))
+    frames = []
+
+    def spy(context):
+        node = rclpy.create_node("spy", context=context)
+        node.create_subscription(JointState, protocol.STATES_TOPIC,
+                                 lambda msg: frames.append(msg.header.frame_id),
+                                 protocol.STREAM_READER_QOS)
+        return [node]
+
+    supervisor = run_in_process(config, timeout=90, groups=[[0], [1, 2, 3], range(4, 10)],
+                                guests=spy)
+    assert supervisor.report["outcome"] == "finished", supervisor.report["reason"]
+    assert supervisor.report["samples"] == config.steps + 1
+    # one message per process and sample (the spy may miss the first ones: it matched late)
+    assert set(frames) == {"agent_0", "agent_host_1", "agent_host_4"}
+    assert len(frames) <= 3 * (config.steps + 1)
+    expected = reference(config)
+    got = supervisor.trajectories()
+    np.testing.assert_allclose(got["position"], expected.position, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
 
 
 def test_topology_switching_at_every_sample_is_applied_at_that_sample():

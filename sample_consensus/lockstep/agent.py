@@ -84,7 +84,7 @@ class AgentMachine:
         self._topology_wait: tuple | None = None   # (sample, since, reported) while one is missing
         self.started = False
         self.heard_supervisor = 0.0                          # on the awake clock
-        self._reported_readers: int | None = None
+        self._reported_readers: tuple | None = None   # (state readers, state writers) reported
 
     @property
     def name(self) -> str:
@@ -109,21 +109,24 @@ class AgentMachine:
 
     # --- events -----------------------------------------------------------------------------
 
-    def on_discovery(self, readers_matched: bool, state_readers: int, host: str) -> list:
+    def on_discovery(self, readers_matched: bool, state_readers: int, host: str,
+                     state_writers: int | None = None, writer: str | None = None) -> list:
         """
         Report 'ready' before the start, once the process's readers have matched every writer.
 
-        And again whenever the number of readers of this agent's states changes.
+        And again whenever the number of readers of this agent's states changes, or of the state
+        writers its process reads (``state_writers``): only the supervisor knows how many there
+        are, one per process. ``writer`` is the node that publishes this agent's states.
         """
-        if (
-            self.started
-            or self.finished
-            or not readers_matched
-            or state_readers == self._reported_readers
-        ):
+        counts = (state_readers, state_writers)
+        if (self.started or self.finished or not readers_matched
+                or counts == self._reported_readers):
             return []
-        self._reported_readers = state_readers
-        return [self.report(READY, host=host, state_readers=state_readers)]
+        self._reported_readers = counts
+        values = dict(host=host, state_readers=state_readers)
+        if state_writers is not None:
+            values.update(state_writers=state_writers, writer=writer)
+        return [self.report(READY, **values)]
 
     def on_tick(self, now: float) -> list:
         """
@@ -436,9 +439,11 @@ class HostMachine:
             return self.each("on_topology", topology_id, None, str(error))
         return self.each("on_topology", topology_id, weights)
 
-    def on_discovery(self, readers_matched: bool, state_readers: list[int]) -> list:
+    def on_discovery(self, readers_matched: bool, state_readers: list[int],
+                     state_writers: int | None = None, writer: str | None = None) -> list:
         return [action for agent, readers in zip(self.agents, state_readers)
-                for action in agent.on_discovery(readers_matched, readers, self.name)]
+                for action in agent.on_discovery(readers_matched, readers, self.name,
+                                                 state_writers, writer)]
 
     def on_graph(self, publishers: dict[str, list[str]]) -> list:
         """

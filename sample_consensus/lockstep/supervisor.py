@@ -105,6 +105,7 @@ class SupervisorMachine:
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
         self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
         self.agent_nodes: dict[int, str] = {}               # agent -> the graph node it said it is
+        self.state_writers: dict[int, str] = {}             # agent -> the node writing its states
         self._troubles: set[tuple] = set()                  # intruders and missing topologies
         self.agent_reports: dict[str, str] = {}             # agent -> its latest 'dropped' counts
         self.dropped: dict[str, int] = {}
@@ -230,6 +231,8 @@ class SupervisorMachine:
             self.ready_agents[name] = values
             if index is not None and node:
                 self.agent_nodes[index] = node[:300]
+            if index is not None and values.get("writer"):
+                self.state_writers[index] = values["writer"][:300]
         if level == Level.ERROR and not self.done and index is not None and self.active[index]:
             return actions + self._abort(now, f"{name} failed: {message[:200]}")
         return actions
@@ -323,22 +326,34 @@ class SupervisorMachine:
         Tell whether every agent and observer is ready, and every match exists on both sides.
 
         Each agent's state writer has matched every host's reader, every observer's and ours; our
-        writers have matched every host and observer.
+        writers have matched every host and observer. The state writers are one per process (its
+        agents' states in one message) or one per agent: each reader that says how many it
+        matched (a foreign agent may not) has matched them all, and so have we.
         """
         if not expected | set(self.observers) <= set(self.ready_agents):
             return False
         readers = len({self.ready_agents[name].get("host") for name in expected}) + len(
             self.observers
         )
+        writers = len({self._state_writer(agent_index(name, self.config.agents))
+                       for name in expected})
+        said = [values["state_writers"] for values in self.ready_agents.values()
+                if "state_writers" in values]
         return (
             all(
                 _count(self.ready_agents[name].get("state_readers")) >= readers + 1
                 for name in expected
             )
+            and all(_count(count) >= writers for count in said)
             and sample_readers >= readers
             and topology_readers >= readers
-            and state_writers >= len(expected)
+            and state_writers >= writers
         )
+
+    def _state_writer(self, index: int) -> str:
+        """Return the node that publishes agent ``index``'s states: its process's or its own."""
+        own = self.agent_nodes.get(index, "/" + agent_name(index))
+        return self.state_writers.get(index) or own
 
     def _start(self, now: float) -> list:
         self._started_wall = now
@@ -569,7 +584,7 @@ class SupervisorMachine:
         _NODE_NAME_UNKNOWN_): such an endpoint counts as foreign only once it has stayed nameless
         for UNNAMED_CHECKS checks in a row (a non-ROS writer, say), not on its first sight.
         """
-        own = {self.agent_nodes.get(i, "/" + agent_name(i)) for i in range(self.config.agents)}
+        own = {self._state_writer(i) for i in range(self.config.agents)}
         actions = []
         for topic, allowed in zip(WATCHED_TOPICS, (own, {self.name}, {self.name}, {self.name})):
             per_node: dict[str, int] = {}
