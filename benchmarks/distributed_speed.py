@@ -72,7 +72,10 @@ def timed_run(config, per_process: int) -> tuple[dict, float, float, float]:
         try:
             summary = run(config, RunOptions(
                 out=Path(out), agents_per_process=per_process,
-                progress=lambda record: first or first.append(time.monotonic())))
+                progress=lambda record: first or first.append(time.monotonic()),
+                # a thousand nodes take longer to discover each other than the default allows
+                start_timeout=max(60.0, 0.5 * config.agents),
+                agent_timeout=max(2.0, 0.01 * config.agents)))
         finally:
             stop.set()
             watcher.join()

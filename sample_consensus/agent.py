@@ -271,8 +271,7 @@ class AgentHost(Node):
         except InputError as error:
             self._apply(self.machine.each("on_malformed", "malformed state", str(error)))
             return
-        for index, values in states:
-            self._apply(self.machine.each("on_state", index, stamp_ns, values))
+        self._apply(self.machine.each("on_states", stamp_ns, states))
 
 
 def host_agents(ids, context, parameter_overrides=(),

@@ -110,13 +110,18 @@ def test_hostile_states_are_dropped_and_change_nothing():
     assert any(e["node"] == "/intruder" and e["topic"] == "/consensus/states" for e in events)
 
 
-def test_an_impostor_node_named_like_an_agent_is_detected():
+@pytest.mark.parametrize("groups, publishers", [
+    ([[i] for i in range(5)], 2),    # agent 3 alone: a second writer in its name
+    (None, 1),                       # one process for all: agent 3's node writes no states
+])
+def test_an_impostor_node_named_like_an_agent_is_detected(groups, publishers):
     config = from_mapping(CONFIG)
     supervisor = run_in_process(
-        config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")]
+        config, timeout=60, guests=lambda context: [Intruder(context, name="agent_3")],
+        groups=groups,
     )
     events = [e for e in supervisor.report["events"] if e["event"] == "foreign publisher"]
-    assert any(e["node"] == "/agent_3" and e["publishers"] == 2 for e in events)
+    assert any(e["node"] == "/agent_3" and e["publishers"] == publishers for e in events), events
 
 
 def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stays_nameless():

@@ -88,7 +88,8 @@ def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp
     assert summary["outcome"] == "aborted" and "never heard: agent_4;" in summary["reason"]
     assert summary["launcher"]["start_attempts"] == 2
     (first,) = summary["launcher"]["failed_starts"]
-    assert "never heard: agent_4;" in first and "not matched with every process: agent_0" in first
+    # the others are ready: each has matched the four processes that exist
+    assert "never heard: agent_4; heard but not matched with every process: none" in first
     assert processes_mentioning(str(tmp_path)) == []
 
 

@@ -235,27 +235,45 @@ class AgentMachine:
         return self._drop(cause, detail)
 
     def on_state(self, index: int, stamp_ns: int, values: list) -> list:
-        if self.finished:
-            return []   # out of the team: nothing is buffered any more
+        return self.on_states(stamp_ns, [(index, values)])
+
+    def on_states(self, stamp_ns: int, states: list) -> list:
+        """
+        Take the states of one message, [(agent index, values)], all stamped ``stamp_ns``.
+
+        A process's message holds many: the law is tried once they are all in, not once each.
+        """
+        actions, advance = [], False
+        for index, values in states:
+            if self.finished:
+                break   # out of the team: nothing is buffered any more
+            taken, ready = self._take_state(index, stamp_ns, values)
+            actions += taken
+            advance |= ready
+        return actions + self._advance() if advance else actions
+
+    def _take_state(self, index: int, stamp_ns: int, values: list) -> tuple[list, bool]:
+        """Buffer one state or say why not: (actions, whether the law may now be computed)."""
         frame = agent_name(index)
         k = self.sample_of.get(stamp_ns)
         if k is None:
-            return self._drop("stamp not a sample", f"{frame} at t={stamp_ns} ns")
+            return self._drop("stamp not a sample", f"{frame} at t={stamp_ns} ns"), False
         current = -1 if self.last_stamp_ns is None else self.sample_of[self.last_stamp_ns]
         if k < current:   # late: a neighbour of others, our own echo; or a replay
             return (
                 []
                 if current - k <= RECENT_INSTANTS
                 else self._drop("stale state", f"{frame} at sample {k}")
-            )
+            ), False
         if index == self.agent_id:
             if stamp_ns != self.last_stamp_ns or values != self.state.ravel().tolist():
-                return self._drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
-            return []   # our own sample, echoed back by the shared topic
+                return self._drop(
+                    "impostor", f"a state claiming to be {frame} at t={stamp_ns} ns"), False
+            return [], False   # our own sample, echoed back by the shared topic
         if k > current + 1 + (current < 0):
             return self._drop(
                 "state ahead of the lockstep", f"{frame} at sample {k}, this agent at {current}"
-            )
+            ), False
         states = self.neighbour_states.setdefault(stamp_ns, {})
         if index in states:
             same = states[index] == values
@@ -263,12 +281,10 @@ class AgentMachine:
                 "duplicate state" if same else "conflicting duplicate",
                 f"{frame} at t={stamp_ns} ns"
                 + ("" if same else ": a second sender claims this agent"),
-            )
+            ), False
         states[index] = values
-        if self.current is not None and self.current[1] == stamp_ns:
-            # a state of another instant changes nothing until its sample starts
-            return self._advance()
-        return []
+        # a state of another instant changes nothing until its sample starts
+        return [], self.current is not None and self.current[1] == stamp_ns
 
     # --- the sampled law --------------------------------------------------------------------
 

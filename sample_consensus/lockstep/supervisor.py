@@ -178,7 +178,8 @@ class SupervisorMachine:
             if self.clock.awake > self.start_timeout:
                 missing = sorted((expected | set(self.observers)) - set(self.ready_agents))
                 silent = [name for name in missing if name not in self.heard_names]
-                matching = [name for name in missing if name in self.heard_names]
+                matching = [name for name in missing if name in self.heard_names] + sorted(
+                    self._short_of_matches(expected))
                 return self._abort(
                     now,
                     f"{NOT_READY} within {self.start_timeout:.0f} s; never heard: "
@@ -332,23 +333,27 @@ class SupervisorMachine:
         """
         if not expected | set(self.observers) <= set(self.ready_agents):
             return False
-        readers = len({self.ready_agents[name].get("host") for name in expected}) + len(
-            self.observers
-        )
-        writers = len({self._state_writer(agent_index(name, self.config.agents))
-                       for name in expected})
-        said = [values["state_writers"] for values in self.ready_agents.values()
-                if "state_writers" in values]
+        readers, writers = self._processes(expected)
         return (
-            all(
-                _count(self.ready_agents[name].get("state_readers")) >= readers + 1
-                for name in expected
-            )
-            and all(_count(count) >= writers for count in said)
+            not self._short_of_matches(expected)
             and sample_readers >= readers
             and topology_readers >= readers
             and state_writers >= writers
         )
+
+    def _processes(self, expected: set[str]) -> tuple[int, int]:
+        """(readers of the states but ours: hosts and observers, state writers) of the ready."""
+        ready = [name for name in expected if name in self.ready_agents]
+        hosts = {self.ready_agents[name].get("host") for name in ready}
+        writers = {self._state_writer(agent_index(name, self.config.agents)) for name in ready}
+        return len(hosts) + len(self.observers), len(writers)
+
+    def _short_of_matches(self, expected: set[str]) -> list[str]:
+        """Name the ready ones whose state reader or writer has not matched every process yet."""
+        readers, writers = self._processes(expected)
+        return [name for name, values in self.ready_agents.items()
+                if (name in expected and _count(values.get("state_readers")) < readers + 1)
+                or ("state_writers" in values and _count(values["state_writers"]) < writers)]
 
     def _state_writer(self, index: int) -> str:
         """Return the node that publishes agent ``index``'s states: its process's or its own."""
