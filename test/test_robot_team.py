@@ -313,6 +313,67 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
         summary["timing"]["sampling_jitter_s"]["p50"], abs=5e-3)
 
 
+def test_ctrl_c_of_run_leaves_every_robot_commanded_to_stand_still(tmp_path):
+    """
+    SIGINT to ``run --plant simulated`` mid-run: the last command each robot got is zero.
+
+    A spy in this process (on the run's domain) keeps every command of the four robots, two
+    velocity-commanded and two acceleration-commanded; the launcher ends the agents first, and
+    each agent's last word is its stand-still, acknowledged before its process ends.
+    """
+    from processes import processes_mentioning
+
+    config = tmp_path / "robots.yaml"
+    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
+                  switch_every=10, steps=1000, seed=2, initial_position_spread=2.0,
+                  initial_velocity_spread=0.0)
+    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    out = tmp_path / "run"
+    kinds = {i: ("cmd_vel", TwistStamped) if i % 2 == 0 else ("cmd_accel", AccelStamped)
+             for i in range(4)}
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    spy = rclpy.create_node("spy", context=context)
+    received = {i: [] for i in kinds}
+    for i, (topic, kind) in kinds.items():
+        spy.create_subscription(kind, f"/robot_{i}/{topic}", received[i].append, 100)
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant",
+         "simulated", "--robots", "velocity,accel", "--domain-id", os.environ["ROS_DOMAIN_ID"],
+         "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    moving = {i: False for i in kinds}
+
+    def commanded(msg):
+        vector = msg.twist.linear if hasattr(msg, "twist") else msg.accel.linear
+        return (vector.x, vector.y, vector.z)
+    try:
+        with Spinner(context, [spy]) as spinner:
+            deadline = time.monotonic() + 90
+            spinner.run(lambda: time.monotonic() > deadline or all(
+                any(any(commanded(m)) for m in received[i]) for i in kinds))
+            moving = {i: any(any(commanded(m)) for m in received[i]) for i in kinds}
+            assert all(moving.values()), f"not every robot was driven within 90 s: {moving}"
+            launcher.send_signal(signal.SIGINT)
+            spinner.run(lambda: launcher.poll() is not None or time.monotonic() > deadline + 60)
+            _, stderr = launcher.communicate(timeout=10)
+            end = time.monotonic() + 0.5
+            spinner.run(lambda: time.monotonic() > end)
+        assert launcher.returncode == 130, stderr
+        last = {i: commanded(received[i][-1]) for i in kinds}
+        assert all(value == (0.0, 0.0, 0.0) for value in last.values()), last
+        assert received[0][-1].twist.angular.z == 0.0
+        assert processes_mentioning(str(out)) == []
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait(10)
+        for pid in processes_mentioning(str(out)):
+            os.kill(pid, signal.SIGKILL)
+        spy.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 def test_with_a_certified_delay_bound_v_is_of_x_and_the_input_held_before():
     """
     A config with input_delay: the supervisor's V is of z_k = [x_k; u_(k-1)], in the delayed T.
