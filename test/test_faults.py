@@ -292,6 +292,77 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
         end(launcher, str(tmp_path))
 
 
+def _freeze(pid, seconds):
+    """SIGSTOP a process for ``seconds``, then SIGCONT it, whatever happens meanwhile."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def _reference(config_path):
+    values = yaml.safe_load(config_path.read_text())["/**"]["ros__parameters"]
+    config = from_mapping(values)
+    gain, transform = controller(config.region)
+    return simulate(config, gain, transform, runs=1, save_trajectories=True)
+
+
+@pytest.mark.parametrize("policy", ["drop", "abort"])
+def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path, policy):
+    """
+    SIGSTOP the supervisor 2.5 s (agent timeout 2.0 s): the run finishes equal to the simulator.
+
+    Its own stall is nobody's silence: before the awake clock it dropped four healthy agents
+    (drop) or reported one lost (abort). 2.5 s stays below the agents' supervisor timeout (3 s).
+    """
+    config = _write_config(tmp_path, 1500)
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", policy, "--agent-timeout", "2.0")
+    try:
+        _wait_until_running(out)
+        _freeze(_pid_of("sample_consensus.supervisor", tmp_path), 2.5)
+        _, stderr = launcher.communicate(timeout=120)
+        assert launcher.returncode == 0, stderr[-2000:]
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "finished" and summary["lost_agents"] == []
+        assert summary["team"] == list(range(6))
+        got = np.load(out / "trajectories.npz")
+        expected = _reference(config)
+        np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
+        assert processes_mentioning(str(tmp_path)) == []
+    finally:
+        end(launcher, str(tmp_path))
+
+
+def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing(tmp_path):
+    """
+    SIGSTOP agent 3 for 4 s in drop mode: it is dropped, the rest finish, exit 0.
+
+    On resume it has left the team: it must end quietly (before, it reported "supervisor
+    silent" at ERROR, which aborted the run it was no longer part of).
+    """
+    config = _write_config(tmp_path, 1500)
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0")
+    try:
+        _wait_until_running(out)
+        frozen = _pid_of("--ids 3 ", tmp_path)
+        _freeze(frozen, 4.0)
+        _, stderr = launcher.communicate(timeout=120)
+        assert launcher.returncode == 0, stderr[-2000:]
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "finished", summary["reason"]
+        assert summary["lost_agents"] == [3] and summary["team"] == [0, 1, 2, 4, 5]
+        assert summary["lyapunov_decreased_every_sample"] is True
+        d = np.load(out / "trajectories.npz")["disagreement"][0]
+        (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
+        assert d[-1] < 1e-3 * d[lost["sample"]]
+        log = (out / "logs" / "agent_3.log").read_text()
+        assert "dropped from the team; stopping" in log and "[ERROR]" not in log, log[-2000:]
+        assert processes_mentioning(str(tmp_path)) == []
+    finally:
+        end(launcher, str(tmp_path))
+
+
 def _first_line(stream, timeout: float) -> str:
     """Read the first line a child writes, or raise AssertionError after ``timeout`` s."""
     import selectors
