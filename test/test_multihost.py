@@ -63,6 +63,30 @@ def start_hosts(hosts, tmp_path, steps, *extra):
     return processes
 
 
+def end_all(processes, tmp_path) -> list[tuple]:
+    """
+    SIGKILL every process of the test's runs, the launchers' children first, and collect them.
+
+    A launcher killed alone leaves its children holding its output pipes: reading them then
+    timed out and hid the test's own failure (CI saw only "host0 did not end within 10 s").
+    """
+    for pid in processes_mentioning(str(tmp_path)):
+        os.kill(pid, signal.SIGKILL)
+    return finish(processes, timeout=30)
+
+
+def wait_for_start(processes, tmp_path) -> None:
+    """Until sample 0 of host 0's supervisor; else fail with what every host said."""
+    try:
+        wait_until_started(tmp_path / "host0")
+    except TimeoutError as error:
+        said = [err[-1500:] for _, _, err in end_all(processes, tmp_path)]
+        logs = {str(log.relative_to(tmp_path)): log.read_text(errors="replace")[-500:]
+                for log in sorted(tmp_path.glob("host*/logs/*.log"))}
+        raise AssertionError(
+            f"{error}; the launchers' stderr: {said}; their logs: {logs}") from None
+
+
 @pytest.fixture(autouse=True)
 def nothing_left_running(tmp_path):
     """Whatever happens, no process of the test's runs outlives it (a namespace stops none)."""
@@ -93,14 +117,14 @@ def test_a_cut_link_is_detected_and_handled_by_the_policy(tmp_path, policy):
         processes = start_hosts(hosts, tmp_path, 700, "--paced", "--time-scale", "0.01",
                                 "--on-agent-loss", policy, "--agent-timeout", "1.0")
         try:
-            wait_until_started(tmp_path / "host0")
+            wait_for_start(processes, tmp_path)
             time.sleep(1.0)
             cut_link(prefix, 2)  # host 2 (agents 4 and 5) loses its link, both ways
             cut_at = time.monotonic()
             results = finish(processes, timeout=180)
             elapsed = time.monotonic() - cut_at
         finally:
-            finish(processes, timeout=10)
+            end_all(processes, tmp_path)
     summary = json.loads((tmp_path / "host0" / "summary.json").read_text())
     losses = [e for e in summary["events"] if e["event"] == "agent lost"]
     assert all(e["waited_s"] < 1.0 + 0.5 for e in losses)  # each detected within the agent timeout
