@@ -12,7 +12,10 @@ whole run. The simulator column is one run of the same config and seed, timed in
 "ceiling" is the bare message pattern of the same deliveries, measured in the same run
 (message_ceiling.py: as many worker processes as the run has agent processes, each sending one
 state message a round, as a process sends all its agents' states in one), and "of ceiling" the
-system's share of it: what is left to gain without changing the protocol. "MB" is the largest
+system's share of it: what is left to gain without changing the protocol. "agent barrier" is
+the same deliveries with the supervisor off the critical path (each worker goes on to round k + 1
+once it holds round k's states; message_ceiling.py --barrier agents): what moving the barrier
+into the agents could gain at most. "MB" is the largest
 resident memory of one agent process (VmHWM, read from /proc while it runs).
 """
 
@@ -205,7 +208,7 @@ def main():
     print(
         f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'start s':>8} "
         f"{'total s':>8} {'MB':>5} {'simulator /s':>12} {'ratio':>6} "
-        f"{'ceiling /s':>10} {'of ceiling':>10} {'off simulator':>13}"
+        f"{'ceiling /s':>10} {'of ceiling':>10} {'agent barrier /s':>16} {'off simulator':>13}"
     )
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
@@ -213,12 +216,13 @@ def main():
         reference = simulator_rate(config)
         rate = summary["samples_per_second"]
         bare = ceiling(-(-agents // per_process))
+        barrier = ceiling(-(-agents // per_process), barrier="agents")
         print(
             f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} "
             f"{rate:>9.1f} {start:>8.1f} "
             f"{summary['launcher']['total_wall_time_s']:>8.1f} {megabytes:>5.0f} "
             f"{reference:>12.0f} {reference / rate:>6.0f}x {bare:>10.1f} "
-            f"{100 * rate / bare:>9.0f}% {deviation:>13.1e}",
+            f"{100 * rate / bare:>9.0f}% {barrier:>16.1f} {deviation:>13.1e}",
             flush=True,
         )
     if not args.only or "10" in args.only.split(","):

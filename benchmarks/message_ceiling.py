@@ -2,7 +2,7 @@
 The middleware's ceiling for the distributed system's message pattern, with no consensus in it.
 
     python benchmarks/message_ceiling.py [--agents 10] [--rounds 1500] [--converted]
-                                         [--neighbours P]
+                                         [--neighbours P] [--barrier agents]
 
 One coordinator process and N worker processes, on the system's own topics, types, QoS, executor
 and Fast DDS profile: each round the coordinator publishes a sample (UInt64MultiArray) to all
@@ -14,8 +14,11 @@ can beat on the machine. States are taken as bytes, as the system takes them; ``
 takes them as message objects instead, to show what that conversion costs. ``--neighbours P``
 measures the pattern the system does not use, for comparison: a topic per worker, each worker
 reading only its neighbours in a fixed random graph with edge probability P (the coordinator
-reads all), N + 2|E| + N deliveries a round. The clock starts after WARM_UP rounds.
-`distributed_speed.py` prints the ceiling next to the system's rate.
+reads all), N + 2|E| + N deliveries a round. ``--barrier agents`` measures the barrier the
+system does not use either: no sample after the first, each worker sends its state of round k + 1
+as soon as it holds all N states of round k (the schedule known ahead), and the coordinator only
+reads: N (N + 1) deliveries, one hop a round instead of two. The clock starts after WARM_UP rounds.
+`distributed_speed.py` prints both barriers' ceilings next to the system's rate.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ def _neighbours(agents: int, density: float) -> list[list[int]]:
 
 
 def _node_loop(
-    role: str, index: int, agents: int, rounds: int, raw: bool, density: float | None
+    role: str, index: int, agents: int, rounds: int, raw: bool, density: float | None,
+    barrier: str = "supervisor",
 ) -> int:
     import numpy as np
     import rclpy
@@ -57,26 +61,45 @@ def _node_loop(
     node = rclpy.create_node(f"{role}_{index}", context=context)
     layout = StateLayout(1, 2, 1)
     received = {"states": 0, "round": -1}
+    of_round: dict[int, int] = {}       # agent barrier: states held of each round
     sample_pub = state_pub = None
-    done = []
+    done, start_at = [], []
+
+    def send(k):
+        state_pub.publish(
+            protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout)
+        )
 
     def on_sample(msg):
         k = int(msg.data[0])
         if k >= rounds:
             done.append(True)
-            return
-        state_pub.publish(
-            protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout)
-        )
+        elif barrier == "agents":
+            start_at.append(k)          # sent once this worker has matched everyone
+        else:
+            send(k)
 
     def on_state(msg):
-        if role != "coordinator":
+        if barrier == "agents":
+            # a state's stamp is its round here: header.stamp.nanosec, after the CDR header and
+            # the seconds, read in place so that this barrier costs no more than the other's
+            k = int.from_bytes(msg[8:12], "little") if raw else msg.header.stamp.nanosec
+            of_round[k] = of_round.get(k, 0) + 1
+            if of_round[k] < agents:
+                return
+            del of_round[k]
+            if role != "coordinator":
+                if k + 1 < rounds:
+                    send(k + 1)
+                return
+        elif role != "coordinator":
             return
         received["states"] += 1
-        if received["states"] == agents:
+        if received["states"] == agents or barrier == "agents":
             received["states"] = 0
             received["round"] += 1
-            sample_pub.publish(protocol.sample_message(received["round"] + 1, 0, 0))
+            if barrier != "agents":
+                sample_pub.publish(protocol.sample_message(received["round"] + 1, 0, 0))
             if received["round"] + 1 == rounds:
                 done.append(time.perf_counter())
 
@@ -126,7 +149,11 @@ def _node_loop(
             print(f"{(rounds - 1 - first) / (done[0] - start):.1f}" if done else "nan", flush=True)
         else:
             while not done and time.monotonic() < deadline + 600:
-                executor.spin_until_future_complete(never, timeout_sec=0.1)
+                executor.spin_until_future_complete(never, timeout_sec=0.05)
+                if start_at and state_pub.get_subscription_count() >= agents + 1 and sum(
+                        node.count_publishers(state_topic(i)) for i in read) >= agents:
+                    time.sleep(0.5)   # and the others have matched this one (no ack of that)
+                    send(start_at.pop())
         return 0
     finally:
         executor.shutdown()
@@ -135,7 +162,8 @@ def _node_loop(
 
 
 def ceiling(
-    agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None
+    agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None,
+    barrier: str = "supervisor",
 ) -> float:
     """Measure rounds per second of the bare message pattern with ``agents`` worker processes."""
     from sample_consensus.launch import RunOptions, child_environment, reserve_domain_id
@@ -151,6 +179,8 @@ def ceiling(
         str(agents),
         *([] if raw else ["--converted"]),
         *([] if density is None else ["--neighbours", str(density)]),
+        "--barrier",
+        barrier,
     ]
     workers = [
         subprocess.Popen(
@@ -198,21 +228,25 @@ def main() -> int:
     parser.add_argument(
         "--neighbours", type=float, metavar="P", help="each worker reads only its neighbours"
     )
+    parser.add_argument(
+        "--barrier", choices=("supervisor", "agents"), default="supervisor",
+        help="who waits for a round's states: the coordinator (as the system) or every worker",
+    )
     parser.add_argument("--role", choices=("coordinator", "worker"), help=argparse.SUPPRESS)
     parser.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
-        return _node_loop(
-            args.role, args.index, args.agents, args.rounds, not args.converted, args.neighbours
-        )
-    rate = ceiling(args.agents, args.rounds, not args.converted, args.neighbours)
-    per_round = args.agents * (args.agents + 2)
+        return _node_loop(args.role, args.index, args.agents, args.rounds, not args.converted,
+                          args.neighbours, args.barrier)
+    rate = ceiling(args.agents, args.rounds, not args.converted, args.neighbours, args.barrier)
+    per_round = args.agents * (args.agents + (1 if args.barrier == "agents" else 2))
     if args.neighbours is not None:
         per_round = 2 * args.agents + sum(map(len, _neighbours(args.agents, args.neighbours)))
     print(
         f"{args.agents} workers + 1 coordinator, states taken "
         f"{'as messages' if args.converted else 'as bytes'}"
-        f"{'' if args.neighbours is None else f', neighbours only (P = {args.neighbours})'}: "
+        f"{'' if args.neighbours is None else f', neighbours only (P = {args.neighbours})'}"
+        f"{', the workers barrier' if args.barrier == 'agents' else ''}: "
         f"{rate:.1f} rounds/s ({per_round} deliveries a round, {rate * per_round:.0f}/s)"
     )
     return 0
