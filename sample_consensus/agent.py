@@ -43,7 +43,9 @@ class AgentNode(Node):
 
     Its identity on the team's topics is ``agent_<id>`` whatever the node is called: alone in its
     process it takes the process's ``__node`` name (``ros2 run ... name:=``) and namespace; among
-    several (``shared``) it keeps ``agent_<id>`` and takes the namespace only.
+    several (``shared``) it keeps ``agent_<id>`` and takes the namespace only, and starts no
+    parameter or type description services: seven services, fourteen DDS endpoints a node, that
+    a process of hundreds of agents spends most of its start and end on.
     """
 
     def __init__(
@@ -51,9 +53,12 @@ class AgentNode(Node):
         namespace: str | None = None,
     ):
         overrides = [*parameter_overrides, Parameter("agent_id", value=agent_id)]
+        if shared:
+            overrides.append(Parameter("start_type_description_service", value=False))
         name = protocol.agent_name(agent_id)
         super().__init__(name, context=context, parameter_overrides=overrides,
-                         cli_args=own_name(name) if shared else None, namespace=namespace)
+                         cli_args=own_name(name) if shared else None, namespace=namespace,
+                         start_parameter_services=not shared)
         self.agent_id = self.declare_parameter("agent_id", agent_id).value
         self.config = protocol.declare_experiment(self)
         if not 0 <= self.agent_id < self.config.agents:
@@ -113,19 +118,23 @@ class AgentNode(Node):
                 self.get_logger().error(action.message)
             elif action.message.startswith("dropped from the team"):
                 self.get_logger().warning(f"{action.message}; stopping")
-        elif isinstance(action, Drop) and self.log_limiter.due(action.cause):
-            protocol.log(
-                self.get_logger(),
-                action.level,
-                f"dropped ({action.cause}, {self.dropped[action.cause]} so far): {action.detail}",
-            )
-            if action.report:
+        elif isinstance(action, Drop):
+            if log_drop(self, self.log_limiter, action, self.dropped) and action.report:
                 self.apply(self.machine.report(RUNNING, Level.WARN))
 
     def destroy_node(self):
         if self.robot is not None:
             self.robot.stop()
         return super().destroy_node()
+
+
+def log_drop(node: Node, limiter: protocol.LogLimiter, action: Drop, counts: dict) -> bool:
+    """Log a refused message, at most once a second per cause; whether it was logged."""
+    if not limiter.due(action.cause):
+        return False
+    protocol.log(node.get_logger(), action.level,
+                 f"dropped ({action.cause}, {counts[action.cause]} so far): {action.detail}")
+    return True
 
 
 def _plant(value: str) -> bool:
@@ -161,9 +170,11 @@ class AgentHost(Node):
             agent.machine = machine
             agent.publish_states = self.publish_states
         self.layout = self.machine.agents[0].layout
-        self.state_publisher = None if len(agents) == 1 else self.create_publisher(
-            JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
-        self.writer = agents[0] if self.state_publisher is None else self   # of the states
+        self.batched = len(agents) > 1
+        if self.batched:
+            self.state_publisher = self.create_publisher(
+                JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
+        self.writer = self if self.batched else agents[0]   # the node that writes the states
         self.sample_subscription = self.create_subscription(
             UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS)
         self.topology_subscription = self.create_subscription(
@@ -176,6 +187,7 @@ class AgentHost(Node):
         self.status_publisher = self.create_publisher(
             DiagnosticStatus, protocol.AGENT_STATUS_TOPIC, protocol.LATCHED_QOS
         )
+        self.log_limiter = protocol.LogLimiter()
         self._apply([machine.report("waiting for discovery") for machine in self.machine.agents])
         self.watch_timer = self.create_timer(0.02, self._tick)
         self.graph_timer = self.create_timer(RUN_STATUS_PERIOD, self._check_graph)
@@ -190,10 +202,10 @@ class AgentHost(Node):
         for action in actions:
             by_stamp.setdefault(action.stamp_ns, {})[action.agent_id] = action
         for stamp_ns, newest in by_stamp.items():
-            if self.state_publisher is None:
-                for action in newest.values():
-                    self.agents[action.agent_id].state_publisher.publish(protocol.state_message(
-                        action.agent_id, stamp_ns, action.state, action.held_input, self.layout))
+            if not self.batched:
+                (action,) = newest.values()
+                self.writer.state_publisher.publish(protocol.state_message(
+                    action.agent_id, stamp_ns, action.state, action.held_input, self.layout))
             else:
                 self.state_publisher.publish(protocol.batch_message(
                     self.machine.name, stamp_ns,
@@ -204,15 +216,22 @@ class AgentHost(Node):
         for action in actions:
             if isinstance(action, PublishState):
                 states.append(action)
+            elif action.agent_id is None and isinstance(action, Drop):   # a state refused
+                if (log_drop(self, self.log_limiter, action, self.machine.dropped)
+                        and action.report):
+                    self._publish_status(self.machine.report(RUNNING, Level.WARN))
             elif action.agent_id is None:   # the process's own: its heartbeat, an intruder
-                self.status_publisher.publish(protocol.report_message(
-                    self.machine.name, action, self.get_fully_qualified_name()))
+                self._publish_status(action)
                 if action.level != Level.OK:
                     self.get_logger().warning(f"{action.message}: {dict(action.values)}")
             else:
                 self.agents[action.agent_id].apply(action)
         if states:
             self.publish_states(states)
+
+    def _publish_status(self, report: Report) -> None:
+        self.status_publisher.publish(protocol.report_message(
+            self.machine.name, report, self.get_fully_qualified_name()))
 
     def _tick(self) -> None:
         actions = self.machine.on_tick(self.seconds())
@@ -224,9 +243,8 @@ class AgentHost(Node):
                        and self.run_subscription.get_publisher_count() >= 1
                        and all(agent.robot.ready() for agent in self.agents.values()
                                if agent.robot is not None))
-            writer = self.state_publisher or self.writer.state_publisher
             actions += self.machine.on_discovery(
-                matched, [writer.get_subscription_count()] * len(self.agents),
+                matched, [self.writer.state_publisher.get_subscription_count()] * len(self.agents),
                 self.state_subscription.get_publisher_count(),
                 self.writer.get_fully_qualified_name())
         self._apply(actions)
@@ -269,9 +287,9 @@ class AgentHost(Node):
                 data, self.config.agents, self.layout
             )
         except InputError as error:
-            self._apply(self.machine.each("on_malformed", "malformed state", str(error)))
+            self._apply(self.machine.on_malformed_state(str(error)))
             return
-        self._apply(self.machine.each("on_states", stamp_ns, states))
+        self._apply(self.machine.on_states(stamp_ns, states))
 
 
 def host_agents(ids, context, parameter_overrides=(),

@@ -112,7 +112,7 @@ def agent_parts(frame: str, names, position, velocity, effort, agents: int,
         return [(index, list(position), list(velocity), list(effort))]
     joints = layout.joint_names()
     count = len(names)
-    if count == 0 or count % len(joints) or len(names) > agents * len(joints):
+    if count == 0 or count % len(joints) or count > agents * len(joints):
         raise InputError(f"state: frame_id {frame[:40]!r} is not an agent of a team of {agents}, "
                          f"nor are its {count} joints {len(joints)} for each of some agents")
     for name, values in (("position", position), ("velocity", velocity), ("effort", effort)):

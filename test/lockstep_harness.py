@@ -178,13 +178,13 @@ class Network:
         else:
             host = self.hosts[reader]
             if message.kind == "sample":
-                actions = host.each("on_sample", *message.payload)
+                actions = host.on_sample(*message.payload)
             elif message.kind == "topology":
                 actions = host.on_topology(*message.payload)
             elif message.kind == "run_status":
                 actions = host.each("on_run_status", *message.payload)
             else:
-                actions = host.each("on_state", *message.payload)
+                actions = host.on_state(*message.payload)
         self._deliver_actions(reader, actions)
 
     def tick(self, endpoint) -> None:

@@ -118,7 +118,35 @@ def test_any_message_order_gives_the_reference_inputs_and_finishes(
     record = net.run(Adversary(data))
     assert record.ended["outcome"] == "finished", record.ended["reason"]
     assert record.ended["lost_agents"] == [] and record.ended["dropped_messages"] == {}
-    assert all(not machine.dropped for host in net.hosts for machine in host.agents)
+    assert all(not host.dropped and not any(machine.dropped for machine in host.agents)
+               for host in net.hosts)
+    assert_inputs_match_reference(config, record)
+
+
+def test_a_process_reads_its_own_echo_whenever_it_comes_and_counts_nothing():
+    """
+    Take no late echo of the process's own states for a stale state (found by the test above).
+
+    The agents of one process read each other's states from its buffer, so the echo of those
+    states is needed by nobody in it and may come many samples late; it was counted as a refused
+    message in an undisturbed run.
+    """
+    config = team(2, steps=12, dimensions=1)
+    net = network(config, [[0, 1]])
+    echoes = {(("agent", i, "state"), 0) for i in (0, 1)}
+    for _ in range(10_000):   # everything but the echoes, with ticks to start the run
+        if net.supervisor.k > 6:
+            break
+        others = [key for key in net.deliverable() if key not in echoes]
+        if others:
+            net.deliver(others[0])
+        else:
+            for endpoint in net.endpoints():
+                net.tick(endpoint)
+    assert 6 < net.supervisor.k < config.steps, "the run never got ahead of its echoes"
+    record = net.run(seeded(0))
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert net.hosts[0].dropped == {} and record.ended["dropped_messages"] == {}
     assert_inputs_match_reference(config, record)
 
 
@@ -259,7 +287,8 @@ def machine_state(machine):
         machine.current,
         machine.taken,
         tuple(sorted(machine.rows)),
-        tuple((s, tuple(sorted(v))) for s, v in sorted(machine.neighbour_states.items())),
+        tuple((s, tuple(np.flatnonzero(v.have)))
+              for s, v in sorted(machine.neighbour_states.items())),
         machine.state.tobytes(),
         machine.held_input.tobytes(),
         machine.finished,
@@ -323,6 +352,7 @@ def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
                 machine.taken is not None
                 and machine.taken[0] == config.steps
                 and not machine.dropped
+                and not host.dropped
             )
             leaves += 1
             continue
@@ -336,14 +366,15 @@ def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
                 continue      # not sent yet: the supervisor still waits for this agent's t_{k-1}
             branch = copy.deepcopy(host)
             if kind == "sample":
-                actions = branch.each("on_sample", *payload)
+                actions = branch.on_sample(*payload)
             elif kind == "topology":
                 actions = branch.on_topology(*payload)
             else:
-                actions = branch.each("on_state", *payload)
+                actions = branch.on_state(*payload)
             now_published = frozenset(check(actions, set(published)))
             moved = positions[:index] + (positions[index] + 1,) + positions[index + 1:]
-            mark = (moved, machine_state(branch.agents[0]), now_published)
+            mark = (moved, machine_state(branch.agents[0]), tuple(sorted(branch.dropped)),
+                    now_published)
             if mark not in seen:
                 seen.add(mark)
                 stack.append((moved, branch, now_published))

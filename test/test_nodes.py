@@ -210,3 +210,36 @@ def test_paced_mode_waits_h_k_times_the_time_scale():
     # a lower bound: pacing never runs early
     assert supervisor.report["wall_time_s"] >= expected_wall
     assert_matches_simulator(supervisor, config)  # and pacing changes nothing in the numbers
+
+
+def test_agents_sharing_a_process_start_no_parameter_services_and_a_lone_agent_does(context):
+    """
+    Seven services a node: at 1,000 agents most of a process's start and end went to them.
+
+    The graph is read once the services of the node made last (the second host's) are seen, so
+    any of the nodes made before it would be seen too.
+    """
+    import time
+
+    config = from_mapping(dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=4.0,
+                               switch_every=1, steps=1, seed=3))
+    overrides = protocol.experiment_overrides(config)
+    lone_host, lone = host_agents([0], context, overrides)
+    shared_host, shared = host_agents([1, 2, 3], context, overrides)
+    nodes = [lone_host, *lone, *shared, shared_host]
+    try:
+        def services(node):
+            return {name for name, _ in lone_host.get_service_names_and_types_by_node(
+                node.get_name(), node.get_namespace())}
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and "/agent_host_1/get_parameters" not in services(
+                shared_host):
+            time.sleep(0.05)
+        assert {"/agent_0/get_parameters", "/agent_0/set_parameters",
+                "/agent_0/get_type_description"} <= services(lone[0])
+        assert "/agent_host_1/get_parameters" in services(shared_host)
+        assert [services(agent) for agent in shared] == [set()] * 3
+        assert [agent.get_parameter("agent_id").value for agent in shared] == [1, 2, 3]
+    finally:
+        for node in nodes:
+            node.destroy_node()

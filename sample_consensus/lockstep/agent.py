@@ -5,12 +5,13 @@ At sample k the agent advances its own state from t_{k-1} to t_k under the input
 core's exact ZOH step), publishes x_i(t_k) stamped t_k, and, once it has the topology the sample
 names and every neighbour's state stamped t_k, computes u_i(t_k) and holds it. Messages are
 matched by stamp and topology id, never by arrival order: a sample that arrives early waits in a
-queue, states of the next instant wait in a buffer. Every agent draws the schedule from the seed
-it holds, as the supervisor does, so it knows the sampling instants: a sample off the schedule is
-refused, and a state is kept only for the current or the next instant (the lockstep never needs
-another), so no flood of states can fill the buffer. A sample re-issued (same k and t_k, another
-topology) makes the agent recompute u_k: that is how the supervisor drops a lost agent; an agent
-left with no edge has been dropped, and ends quietly.
+queue, states of the next instant wait in a buffer, one per process (each state is checked and
+kept once, for all the agents of the process). Every agent draws the schedule from the seed it
+holds, as the supervisor does, so it knows the sampling instants: a sample off the schedule is
+refused, and a state is kept only for the instants of the process's agents or the next one (the
+lockstep never needs another), so no flood of states can fill the buffer. A sample re-issued
+(same k and t_k, another topology) makes the agent recompute u_k: that is how the supervisor
+drops a lost agent; an agent left with no edge has been dropped, and ends quietly.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from ..dynamics import seconds
 from ..errors import InputError
 from ..schedule import draw_schedule, initial_model_state
 from ..state_layout import StateLayout
-from ..topology import laplacian, validate_team_topology
+from ..topology import laplacian_row, validate_team_topology
 from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, RUN_STATUS_TOPIC,
                SAMPLE_TOPIC, SUPERVISOR_TIMEOUT, TOPOLOGY_WAIT, AwakeClock, Drop, HoldInput,
                Level, Phase, PublishState, Report, agent_name)
@@ -34,6 +35,36 @@ SUPERVISOR_TOPICS = (SAMPLE_TOPIC, RUN_STATUS_TOPIC)
 
 #: Samples back whose late states are expected (a neighbour of others, still on its way).
 RECENT_INSTANTS = 4
+
+
+class InstantStates:
+    """The states a process holds of one instant: a row per agent of the team, and which are in."""
+
+    def __init__(self, agents: int, size: int):
+        self.values = np.zeros((agents, size))
+        self.have = np.zeros(agents, dtype=bool)
+
+    def get(self, index: int) -> list | None:
+        return self.values[index].tolist() if self.have[index] else None
+
+    def put(self, index: int, values) -> None:
+        self.values[index] = values
+        self.have[index] = True
+
+
+class StateBuffer(dict):
+    """t ns -> InstantStates: the states a process holds, one buffer its agents share."""
+
+    def __init__(self, agents: int, size: int):
+        super().__init__()
+        self.agents, self.size = agents, size
+
+    def of(self, stamp_ns: int) -> InstantStates:
+        """Return the states of ``stamp_ns``, empty if none has come yet."""
+        instant = self.get(stamp_ns)
+        if instant is None:
+            instant = self[stamp_ns] = InstantStates(self.agents, self.size)
+        return instant
 
 
 class AgentMachine:
@@ -53,6 +84,7 @@ class AgentMachine:
         start_timeout: float = AGENT_START_TIMEOUT,
         supervisor_timeout: float = SUPERVISOR_TIMEOUT,
         sample_of: dict[int, int] | None = None,
+        states: StateBuffer | None = None,
         external: bool = False,
     ):
         self.config = config
@@ -74,7 +106,9 @@ class AgentMachine:
         self.current: tuple[int, int, int] | None = None  # sample whose input is not computed yet
         self.taken: tuple[int, int, int] | None = None  # the last sample whose input was computed
         self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
-        self.neighbour_states: dict[int, dict[int, list]] = {}   # t ns -> agent -> flat state
+        #: the process's buffer (HostMachine's), shared by its agents
+        self.neighbour_states = (StateBuffer(config.agents, self.layout.size) if states is None
+                                 else states)
         self.dropped: dict[str, int] = {}
         self.finished = False
         self.failure: str | None = None
@@ -219,7 +253,7 @@ class AgentMachine:
             return []
         if weights is None:
             return self._drop("refused topology", error, level="error")
-        row = laplacian(weights)[self.agent_id]
+        row = laplacian_row(weights, self.agent_id)
         if topology_id in self.rows:
             if np.array_equal(self.rows[topology_id][0][0], row):
                 return []
@@ -228,63 +262,17 @@ class AgentMachine:
                 f"a second topology {topology_id}: the first is kept",
                 level="error",
             )
-        self.rows[topology_id] = (row[None, :], [int(j) for j in np.flatnonzero(row)])
+        self.rows[topology_id] = (row[None, :], np.flatnonzero(row))
         return self._advance()
 
     def on_malformed(self, cause: str, detail: str) -> list:
         return self._drop(cause, detail)
 
-    def on_state(self, index: int, stamp_ns: int, values: list) -> list:
-        return self.on_states(stamp_ns, [(index, values)])
-
-    def on_states(self, stamp_ns: int, states: list) -> list:
-        """
-        Take the states of one message, [(agent index, values)], all stamped ``stamp_ns``.
-
-        A process's message holds many: the law is tried once they are all in, not once each.
-        """
-        actions, advance = [], False
-        for index, values in states:
-            if self.finished:
-                break   # out of the team: nothing is buffered any more
-            taken, ready = self._take_state(index, stamp_ns, values)
-            actions += taken
-            advance |= ready
-        return actions + self._advance() if advance else actions
-
-    def _take_state(self, index: int, stamp_ns: int, values: list) -> tuple[list, bool]:
-        """Buffer one state or say why not: (actions, whether the law may now be computed)."""
-        frame = agent_name(index)
-        k = self.sample_of.get(stamp_ns)
-        if k is None:
-            return self._drop("stamp not a sample", f"{frame} at t={stamp_ns} ns"), False
-        current = -1 if self.last_stamp_ns is None else self.sample_of[self.last_stamp_ns]
-        if k < current:   # late: a neighbour of others, our own echo; or a replay
-            return (
-                []
-                if current - k <= RECENT_INSTANTS
-                else self._drop("stale state", f"{frame} at sample {k}")
-            ), False
-        if index == self.agent_id:
-            if stamp_ns != self.last_stamp_ns or values != self.state.ravel().tolist():
-                return self._drop(
-                    "impostor", f"a state claiming to be {frame} at t={stamp_ns} ns"), False
-            return [], False   # our own sample, echoed back by the shared topic
-        if k > current + 1 + (current < 0):
-            return self._drop(
-                "state ahead of the lockstep", f"{frame} at sample {k}, this agent at {current}"
-            ), False
-        states = self.neighbour_states.setdefault(stamp_ns, {})
-        if index in states:
-            same = states[index] == values
-            return self._drop(
-                "duplicate state" if same else "conflicting duplicate",
-                f"{frame} at t={stamp_ns} ns"
-                + ("" if same else ": a second sender claims this agent"),
-            ), False
-        states[index] = values
-        # a state of another instant changes nothing until its sample starts
-        return [], self.current is not None and self.current[1] == stamp_ns
+    def on_states_of(self, stamp_ns: int) -> list:
+        """Compute the input if the process's buffer now holds what the current sample needs."""
+        if self.finished or self.current is None or self.current[1] != stamp_ns:
+            return []   # a state of another instant changes nothing until its sample starts
+        return self._advance()
 
     # --- the sampled law --------------------------------------------------------------------
 
@@ -319,10 +307,8 @@ class AgentMachine:
                 self.state, self.held_input, seconds(stamp_ns - self.last_stamp_ns)
             )
         self.last_stamp_ns = stamp_ns
-        for old in [s for s in self.neighbour_states if s < stamp_ns]:
-            del self.neighbour_states[old]
         actions.append(PublishState(self.agent_id, stamp_ns, self.state, self.held_input))
-        self.neighbour_states.setdefault(stamp_ns, {})[self.agent_id] = self.state.ravel().tolist()
+        self.neighbour_states.of(stamp_ns).put(self.agent_id, self.state.ravel())
         self.current = (k, stamp_ns, topology_id)
         return actions
 
@@ -378,20 +364,18 @@ class AgentMachine:
             if not row.any():
                 self.finished = True
                 self.held_input = np.zeros_like(self.held_input)
-                self.neighbour_states.clear()
                 self.pending_samples.clear()
                 return actions + [self.report("dropped from the team", sample=k)]
             # our own state is in since the sample started
             states = self.neighbour_states[stamp_ns]
-            missing = [j for j in neighbours if j not in states]
-            if missing:
-                if not self._route_around(missing):
+            missing = neighbours[~states.have[neighbours]]
+            if missing.size:
+                if not self._route_around(missing.tolist()):
                     return actions
                 continue
-            team = np.zeros((self.config.agents, self.layout.size))
-            for j in neighbours:
-                team[j] = states[j]
-            self.held_input = self.law.input(row, team.reshape(-1, *self.state.shape))[0]
+            # the agents the row does not name add exact zeros: as if their states were zero
+            self.held_input = self.law.input(
+                row, states.values.reshape(-1, *self.state.shape))[0]
             actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input))
             self.taken, self.current = self.current, None
             for old in [t for t in self.rows if t < topology_id]:
@@ -403,20 +387,103 @@ class HostMachine:
     """
     The agents of one process: every event goes to each, and the process's heartbeat.
 
-    After the start the process says every HEARTBEAT_PERIOD that its agents are alive: an agent
-    blocked on a lost neighbour is then not taken for lost itself (a process dies with all its
-    agents).
+    The states the process reads are checked and kept once, in one buffer its agents read, and
+    refused ones are counted once, as the process's (``dropped``). After the start the process
+    says every HEARTBEAT_PERIOD that its agents are alive: an agent blocked on a lost neighbour
+    is then not taken for lost itself (a process dies with all its agents).
     """
 
     def __init__(self, config, ids, *, now: float = 0.0, **agent_options):
-        sample_of = schedule_index(config)
+        self.sample_of = schedule_index(config)
+        self.states = StateBuffer(config.agents, StateLayout.of(config).size)
         self.agents = [
-            AgentMachine(config, agent_id, now=now, sample_of=sample_of, **agent_options)
+            AgentMachine(config, agent_id, now=now, sample_of=self.sample_of, states=self.states,
+                         **agent_options)
             for agent_id in ids
         ]
+        self.members = {agent.agent_id: agent for agent in self.agents}
         self.name = f"agent_host_{self.agents[0].agent_id}"
+        self.dropped: dict[str, int] = {}
         self._last_heartbeat = now
         self._intruders: set[tuple] = set()
+
+    def dropped_summary(self) -> str:
+        return ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
+
+    def report(self, message: str, level: Level = Level.OK) -> Report:
+        """Make a status of the process itself (no agent id), with what it has refused."""
+        return Report(None, message, level, (("dropped", self.dropped_summary()),))
+
+    def _drop(self, cause: str, detail: str) -> list:
+        self.dropped[cause] = self.dropped.get(cause, 0) + 1
+        return [Drop(None, cause, detail, report=not self.done)]
+
+    def on_malformed_state(self, detail: str) -> list:
+        return self._drop("malformed state", detail)
+
+    def on_state(self, index: int, stamp_ns: int, values: list) -> list:
+        return self.on_states(stamp_ns, [(index, values)])
+
+    def on_states(self, stamp_ns: int, states: list) -> list:
+        """
+        Take the states of one message, [(agent index, values)], all stamped ``stamp_ns``.
+
+        Each is checked against the samples of the process's agents still in the team: kept for
+        one of their instants or the next, ignored a few samples late, refused otherwise. The
+        agents waiting for that instant then try their law, once a message.
+        """
+        running = [agent for agent in self.agents if not agent.finished]
+        if not running:
+            return []   # out of the team: nothing is buffered any more
+        k = self.sample_of.get(stamp_ns)
+        if k is None:
+            return [action for index, _ in states for action in self._drop(
+                "stamp not a sample", f"{agent_name(index)} at t={stamp_ns} ns")]
+        at = [-1 if a.last_stamp_ns is None else self.sample_of[a.last_stamp_ns] for a in running]
+        first, last = min(at), max(at)
+        actions = []
+        if k < first:   # late: a neighbour of others, our own echo; or a replay
+            if first - k > RECENT_INSTANTS:
+                # the process's own echo is needed by nobody in it, so it may come any time later
+                for index, _ in states:
+                    if index not in self.members:
+                        actions += self._drop("stale state", f"{agent_name(index)} at sample {k}")
+            return actions
+        if k > last + 1 + (last < 0):
+            return [action for index, _ in states for action in self._drop(
+                "state ahead of the lockstep",
+                f"{agent_name(index)} at sample {k}, this process at {last}")]
+        kept = self.states.of(stamp_ns)
+        for index, values in states:
+            actions += self._keep(kept, index, stamp_ns, values)
+        for agent in running:
+            actions += agent.on_states_of(stamp_ns)
+        return actions
+
+    def _keep(self, kept: InstantStates, index: int, stamp_ns: int, values: list) -> list:
+        """Store one state of an instant the process may need, or say why not."""
+        frame = agent_name(index)
+        held = kept.get(index)
+        if index in self.members:   # our own, echoed back by the shared topic, or an impostor
+            if held != values:
+                return self._drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
+            return []
+        if held is not None:
+            same = held == values
+            return self._drop("duplicate state" if same else "conflicting duplicate",
+                              f"{frame} at t={stamp_ns} ns"
+                              + ("" if same else ": a second sender claims this agent"))
+        kept.put(index, values)
+        return []
+
+    def _prune(self) -> None:
+        """Forget the instants before the earliest sample of the agents still in the team."""
+        stamps = [a.last_stamp_ns for a in self.agents if not a.finished]
+        if None in stamps:
+            return
+        earliest = min(stamps, default=None)
+        for old in [t for t in self.states if earliest is None or t < earliest]:
+            del self.states[old]
 
     @property
     def done(self) -> bool:
@@ -439,11 +506,20 @@ class HostMachine:
         return actions
 
     def on_sample(self, k: int, stamp_ns: int, topology_id: int, measured=None) -> list:
-        """Give each agent the sample; ``measured`` holds external agents' states by agent id."""
+        """
+        Give each agent the sample; ``measured`` holds external agents' states by agent id.
+
+        An agent's own state is in the buffer as soon as it steps, so the agents of one process
+        need no echo of each other's: those still waiting try again once all have stepped.
+        """
         measured = measured or {}
-        return [action for agent in self.agents
-                for action in agent.on_sample(k, stamp_ns, topology_id,
-                                              measured.get(agent.agent_id))]
+        actions = [action for agent in self.agents
+                   for action in agent.on_sample(k, stamp_ns, topology_id,
+                                                 measured.get(agent.agent_id))]
+        for agent in self.agents:
+            actions += agent.on_states_of(stamp_ns)
+        self._prune()
+        return actions
 
     def on_topology(self, topology_id: int, weights: np.ndarray) -> list:
         """Check a topology once for all agents against the certified region."""
