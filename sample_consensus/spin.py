@@ -148,7 +148,7 @@ def node_main(prog: str, argv, build) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         status[0] = 130
     finally:
-        watchdog = _shutdown_watchdog(prog, status)
+        watchdog = ShutdownWatchdog(prog, status)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -164,24 +164,41 @@ def node_main(prog: str, argv, build) -> int:
 SHUTDOWN_TIMEOUT = 5.0
 
 
-def _shutdown_watchdog(prog: str, status: list):
+class ShutdownWatchdog:
     """
-    End the process with ``status`` if destroying its nodes hangs, saying where it hung.
+    End the process with its status if destroying its nodes hangs, saying where it hung.
 
     A signal cannot end it then (the handlers only set a flag, and a native call does not return
-    to run them): without this the launcher had to SIGKILL it, and its log said nothing.
+    to run them): without this the launcher had to SIGKILL it, and its log said nothing. A native
+    call that hangs holding the GIL stops the Python timer too; faulthandler's own thread, which
+    needs no GIL, then dumps the stacks and ends the process (status 1) a little later.
     """
-    import faulthandler
-    import os
-    import threading
 
-    def hung() -> None:
-        print(f"{prog}: shutdown did not end within {SHUTDOWN_TIMEOUT:.0f} s; ending without it. "
-              "Where it hung:", file=sys.stderr, flush=True)
+    def __init__(self, prog: str, status: list):
+        import faulthandler
+        import threading
+
+        self.prog, self.status = prog, status
+        self.timer = threading.Timer(SHUTDOWN_TIMEOUT, self.hung)
+        self.timer.daemon = True
+        self.timer.start()
+        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE, exit=True)
+
+    def hung(self) -> None:
+        import faulthandler
+        import os
+
+        print(f"{self.prog}: shutdown did not end within {SHUTDOWN_TIMEOUT:.0f} s; ending without "
+              "it. Where it hung:", file=sys.stderr, flush=True)
         faulthandler.dump_traceback(all_threads=True)
-        os._exit(status[0])
+        os._exit(self.status[0])
 
-    watchdog = threading.Timer(SHUTDOWN_TIMEOUT, hung)
-    watchdog.daemon = True
-    watchdog.start()
-    return watchdog
+    def cancel(self) -> None:
+        import faulthandler
+
+        self.timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
+
+
+#: s after SHUTDOWN_TIMEOUT before faulthandler ends a process whose Python timer cannot run.
+GIL_HELD_GRACE = 2.0

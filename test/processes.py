@@ -31,6 +31,8 @@ def finish(processes: list[subprocess.Popen], timeout: float = 90) -> list[tuple
             try:
                 out, err = process.communicate(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                process.send_signal(signal.SIGUSR1)   # a node dumps its stacks (faulthandler)
+                time.sleep(1.0)
                 process.kill()
                 out, err = process.communicate(timeout=10)
                 raise AssertionError(

@@ -170,15 +170,20 @@ def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_
     assert "stuck_in_cleanup" in child.log.read_text()
 
 
-def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack():
-    script = ("import time\n"
-              "from sample_consensus.spin import _shutdown_watchdog\n"
-              "_shutdown_watchdog('agent', [3])\n"
+@pytest.mark.parametrize("hang, code, said", [
+    ("time.sleep(600)", 3, "agent: shutdown did not end within 5 s"),
+    # a native call that keeps the GIL (ctypes.PyDLL does not release it): no Python thread runs
+    ("ctypes.PyDLL(None).sleep(600)", 1, "Timeout (0:00:07)!"),
+])
+def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack(hang, code, said):
+    script = ("import ctypes, time\n"
+              "from sample_consensus.spin import ShutdownWatchdog\n"
+              "ShutdownWatchdog('agent', [3])\n"
               "def destroying_the_nodes():\n"
-              "    time.sleep(600)\n"
+              f"    {hang}\n"
               "destroying_the_nodes()\n")
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             timeout=60)
-    assert result.returncode == 3
-    assert "agent: shutdown did not end within 5 s" in result.stderr
+    assert result.returncode == code, result.stderr
+    assert said in result.stderr
     assert "destroying_the_nodes" in result.stderr

@@ -34,11 +34,13 @@ RATE = 200.0       # Hz, the plants' integration
 OFFSET = 0.2       # m, the unicycles' hand point
 
 
+#: Four robots at rest, 2 m apart at most.
+TEAM = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0, switch_every=10,
+            steps=30, seed=2, initial_position_spread=2.0, initial_velocity_spread=0.0)
+
+
 def team_config(**overrides):
-    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
-                  switch_every=10, steps=30, seed=2, initial_position_spread=2.0,
-                  initial_velocity_spread=0.0)
-    return from_mapping({**values, **overrides})
+    return from_mapping({**TEAM, **overrides})
 
 
 def run_team(config, drive="double_integrator", command="accel", timeout=40.0, agent=(),
@@ -273,16 +275,18 @@ def test_a_silent_supervisor_leaves_the_robots_commanded_to_stand_still():
     assert accelerations[-1] == (0.0, 0.0, 0.0)
 
 
+def robots_file(tmp_path, **overrides):
+    """Write the team as the params file a user gives ``run``."""
+    path = tmp_path / "robots.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {**TEAM, **overrides}}}))
+    return path
+
+
 def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_path):
     """Four robots of the three kinds, each with its agent in /robot_<i>, one process each."""
     from processes import finish, processes_mentioning
 
-    config = tmp_path / "robots.yaml"
-    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
-                  switch_every=10, steps=20, seed=2, initial_position_spread=2.0,
-                  initial_velocity_spread=0.0)
-    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
-    out = tmp_path / "run"
+    config, out = robots_file(tmp_path, steps=20), tmp_path / "run"
     launcher = subprocess.Popen(
         [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant",
          "simulated", "--robots", "accel,velocity,unicycle", "--out", str(out), "--record",
@@ -321,14 +325,9 @@ def test_ctrl_c_of_run_leaves_every_robot_commanded_to_stand_still(tmp_path):
     velocity-commanded and two acceleration-commanded; the launcher ends the agents first, and
     each agent's last word is its stand-still, acknowledged before its process ends.
     """
-    from processes import processes_mentioning
+    from processes import end, processes_mentioning
 
-    config = tmp_path / "robots.yaml"
-    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
-                  switch_every=10, steps=1000, seed=2, initial_position_spread=2.0,
-                  initial_velocity_spread=0.0)
-    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
-    out = tmp_path / "run"
+    config, out = robots_file(tmp_path, steps=1000), tmp_path / "run"
     kinds = {i: ("cmd_vel", TwistStamped) if i % 2 == 0 else ("cmd_accel", AccelStamped)
              for i in range(4)}
     context = rclpy.Context()
@@ -357,19 +356,15 @@ def test_ctrl_c_of_run_leaves_every_robot_commanded_to_stand_still(tmp_path):
             launcher.send_signal(signal.SIGINT)
             spinner.run(lambda: launcher.poll() is not None or time.monotonic() > deadline + 60)
             _, stderr = launcher.communicate(timeout=10)
-            end = time.monotonic() + 0.5
-            spinner.run(lambda: time.monotonic() > end)
+            quiet_until = time.monotonic() + 0.5
+            spinner.run(lambda: time.monotonic() > quiet_until)
         assert launcher.returncode == 130, stderr
         last = {i: commanded(received[i][-1]) for i in kinds}
         assert all(value == (0.0, 0.0, 0.0) for value in last.values()), last
         assert received[0][-1].twist.angular.z == 0.0
         assert processes_mentioning(str(out)) == []
     finally:
-        if launcher.poll() is None:
-            launcher.kill()
-            launcher.wait(10)
-        for pid in processes_mentioning(str(out)):
-            os.kill(pid, signal.SIGKILL)
+        end(launcher, str(out), interrupt=False)
         spy.destroy_node()
         rclpy.try_shutdown(context=context)
 
@@ -407,10 +402,7 @@ def test_with_a_certified_delay_bound_v_is_of_x_and_the_input_held_before():
 
 def test_run_refuses_a_robot_team_whose_delay_bound_the_gain_does_not_certify(tmp_path):
     """h_min = tau_max certifies no delay (test_delay.py): refused in one line, nothing started."""
-    config = tmp_path / "robots.yaml"
-    values = dict(agents=4, dimensions=2, hmax=0.4, lambda_min=0.5, lambda_max=4.0,
-                  switch_every=10, steps=20, seed=2, h_min=0.04, input_delay=[0.0, 0.04])
-    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    config = robots_file(tmp_path, steps=20, h_min=0.04, input_delay=[0.0, 0.04])
     out = tmp_path / "run"
     result = subprocess.run(
         [sys.executable, "-m", "sample_consensus.cli", "run", str(config), "--plant", "simulated",
