@@ -339,7 +339,10 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     SIGSTOP agent 3 for 4 s in drop mode: it is dropped, the rest finish, exit 0.
 
     On resume it has left the team: it must end quietly (before, it reported "supervisor
-    silent" at ERROR, which aborted the run it was no longer part of).
+    silent" at ERROR, which aborted the run it was no longer part of). It learns that it was
+    dropped from the re-issued sample, or, if the writers' keep-last history overflowed while
+    it was frozen (it acknowledged nothing) and it stays blocked on its last sample, from the
+    run's end: either way without an error.
     """
     config = _write_config(tmp_path, 1500)
     launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0")
@@ -357,7 +360,7 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
         (lost,) = [e for e in summary["events"] if e["event"] == "agent lost"]
         assert d[-1] < 1e-3 * d[lost["sample"]]
         log = (out / "logs" / "agent_3.log").read_text()
-        assert "dropped from the team; stopping" in log and "[ERROR]" not in log, log[-2000:]
+        assert "[ERROR]" not in log, log[-2000:]
         assert processes_mentioning(str(tmp_path)) == []
     finally:
         end(launcher, str(tmp_path))
