@@ -96,8 +96,9 @@ class RobotIO:
         """Drive by the input just computed; say when it was sampled and commanded."""
         sampled = self.sampled_ns.get(action.stamp_ns, self.now_ns())
         self.sampled_ns = {t: s for t, s in self.sampled_ns.items() if t >= action.stamp_ns}
-        self.link.hold(action.held_input, state, sampled)
-        command_ns = self.send()
+        command_ns = self.now_ns()
+        self.link.hold(action.held_input, state, sampled, command_ns)
+        self._send_at(command_ns)
         if action.stamp_ns not in self.timed:
             self.timed.add(action.stamp_ns)
             self.timing_publisher.publish(protocol.timing_message(
@@ -115,10 +116,12 @@ class RobotIO:
         self.send()
         self.command_publisher.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT))
 
-    def send(self) -> int:
-        """Publish the command in force (zero once stopped); returns when it left (ns)."""
+    def send(self) -> None:
+        """Publish the command in force now (zero once stopped): the command timer's."""
+        self._send_at(self.now_ns())
+
+    def _send_at(self, now: int) -> None:
         machine = self.node.machine
-        now = self.now_ns()
         if machine is not None and not machine.finished and machine.started:
             fault = self.link.fault(now)
             if fault is not None:
@@ -136,4 +139,3 @@ class RobotIO:
         body.linear.x, body.linear.y, body.linear.z = command.linear
         body.angular.x, body.angular.y, body.angular.z = command.angular
         self.command_publisher.publish(msg)
-        return now

@@ -210,8 +210,10 @@ class RobotLink:
 
     The point that follows the double integrator is the robot's own origin (``drive:
     double_integrator``) or its hand point (``unicycle``, in the plane). The state at a sampling
-    instant is the newest odometry advanced exactly to that instant under the input in force;
-    odometry older than ``state_timeout`` s, refused or missing gives no state (InputError why).
+    instant is the newest odometry advanced exactly to that instant under the inputs commanded
+    since its stamp, each from when it was first sent: never under an input before the robot
+    could have had it (a robot's own latency it cannot know). Odometry older than
+    ``state_timeout`` s, refused or missing gives no state (InputError why).
     Between samples the command is u_k (``accel``) or the velocity reference v_k + u_k (t - t_k)
     (``twist``), the unicycle's mapped to (v, omega) with its newest heading.
     """
@@ -234,7 +236,8 @@ class RobotLink:
         self.frame, self.hand_offset, self.state_timeout = frame, hand_offset, state_timeout
         self.odometry: Odometry | None = None
         self.refused: str | None = None       # why the newest odometry was refused
-        self.input = np.zeros(dimensions)     # u in force, m/s^2
+        #: (since ns, u m/s^2) of the inputs commanded, oldest first: the newest odometry's on
+        self.inputs: list[tuple[float, np.ndarray]] = [(-math.inf, np.zeros(dimensions))]
         self.held: tuple | None = None        # (u_k, v_k, t_k ns) of the command being sent
 
     def on_odometry(self, odometry: Odometry) -> str | None:
@@ -246,7 +249,13 @@ class RobotLink:
             return self.refused
         if self.odometry is None or odometry.stamp_ns >= self.odometry.stamp_ns:
             self.odometry, self.refused = odometry, None
+            self._forget_inputs_before(odometry.stamp_ns)
         return None
+
+    def _forget_inputs_before(self, stamp_ns: int) -> None:
+        """Keep the inputs from the one in force at ``stamp_ns`` on: no odometry is older."""
+        while len(self.inputs) > 1 and self.inputs[1][0] <= stamp_ns:
+            self.inputs.pop(0)
 
     def fault(self, now_ns: int) -> str | None:
         """Return why the robot must not act now (refused or stale odometry), else None."""
@@ -276,18 +285,30 @@ class RobotLink:
         if fault is not None:
             raise InputError(fault)
         state = self._point(self.odometry)
-        elapsed = max(0.0, (now_ns - self.odometry.stamp_ns) * 1e-9)
-        return np.stack(step_double_integrator(state[:, 0], state[:, 1], self.input, elapsed),
-                        axis=-1)
+        position, velocity = state[:, 0], state[:, 1]
+        ends = [since for since, _ in self.inputs[1:]] + [now_ns]
+        for (since, held_input), end in zip(self.inputs, ends):
+            elapsed = (min(end, now_ns) - max(since, self.odometry.stamp_ns)) * 1e-9
+            if elapsed > 0:
+                position, velocity = step_double_integrator(
+                    position, velocity, held_input, elapsed)
+        return np.stack([position, velocity], axis=-1)
 
-    def hold(self, held_input, sampled_state, sampled_ns: int) -> None:
-        """Drive by u_k from now on; ``sampled_state`` and ``sampled_ns`` are the sample's."""
-        self.input = np.asarray(held_input, float).reshape(self.dimensions)
-        self.held = (self.input, np.asarray(sampled_state, float)[:, 1], int(sampled_ns))
+    def hold(self, held_input, sampled_state, sampled_ns: int, since_ns: int) -> None:
+        """
+        Drive by u_k from ``since_ns`` (when its first command leaves) on.
+
+        ``sampled_state`` and ``sampled_ns`` are the sample's: the velocity reference's origin.
+        """
+        held_input = np.asarray(held_input, float).reshape(self.dimensions)
+        self.inputs.append((int(since_ns), held_input))
+        if self.odometry is not None:
+            self._forget_inputs_before(self.odometry.stamp_ns)
+        self.held = (held_input, np.asarray(sampled_state, float)[:, 1], int(sampled_ns))
 
     def stop(self) -> None:
         """Command the robot to stand still from now on."""
-        self.input, self.held = np.zeros(self.dimensions), None
+        self.inputs, self.held = [(-math.inf, np.zeros(self.dimensions))], None
 
     def command(self, now_ns: int) -> Command:
         """Return the command to send at ``now_ns``: zero when stopped or before any input."""

@@ -1,5 +1,6 @@
 """Agents on simulated robots (plant: external), in process: consensus, timing and safety."""
 
+import bisect
 import json
 import math
 import os
@@ -22,6 +23,7 @@ from sample_consensus.agent import host_agents
 from sample_consensus.analysis import analyze
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
+from sample_consensus.dynamics import step_double_integrator
 from sample_consensus.plant import PlantNode
 from sample_consensus.protocol import experiment_overrides
 from sample_consensus.robots import hand_point
@@ -109,44 +111,74 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
         rclpy.try_shutdown(context=context)
 
 
-def switches_of(plant) -> list:
+def path_of(plant) -> list:
     """
-    Log when a plant's acceleration command changed value: (ns it acts from, (ax, ay, az)).
+    Log a double-integrator plant's exact path: (ns, position, velocity, acceleration) per step.
 
-    The plant integrates each step under the command in force at the step's start, which it
-    asks ``commands.at`` for: a new value acts from that instant on.
+    Each entry is the state at the end of a step and the acceleration it was integrated under;
+    the first is the start, at rest.
     """
-    log, previous = [], [(0.0, 0.0, 0.0)]
-    take = plant.commands.at
+    robot = plant.robot
+    path = [(plant.last_ns, robot.position.copy(), robot.velocity.copy(), np.zeros(3))]
+    step = robot.step
 
-    def at(start_ns):
-        msg = take(start_ns)
-        value = (0.0, 0.0, 0.0) if msg is None else (
-            msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z)
-        if value != previous[0]:
-            log.append((start_ns, value))
-            previous[0] = value
-        return msg
-    plant.commands.at = at
-    return log
+    def logged(dt, acceleration=None, velocity=None):
+        step(dt, acceleration=acceleration, velocity=velocity)
+        path.append((plant.last_ns, robot.position.copy(), robot.velocity.copy(),
+                     np.asarray(acceleration, float)))
+    robot.step = logged
+    return path
 
 
-def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predicts():
+def state_on(path, t_ns):
+    """Return the plant's (position, velocity) at ``t_ns``, exactly, from its path."""
+    ends = [entry[0] for entry in path]
+    i = bisect.bisect_left(ends, t_ns)
+    start_ns, position, velocity, _ = path[i - 1]
+    return step_double_integrator(position, velocity, path[i][3], (t_ns - start_ns) * 1e-9)
+
+
+def mismatch(path, commanded, start_ns, end_ns):
     """
-    Every measured sample is the exact step of the sampled law over the time the robot had.
+    Bound what an agent's extrapolation over [start_ns, end_ns] can miss, per axis.
 
-    Robot i samples at s_k (on /consensus/timing); its input changes from u_(k-1) to u_k at
-    s_k + d: its command delay plus the time the plant took to apply the command, measured on the
-    plant (the step it first integrated it in). Integrating exactly over [s_k, s_(k+1)],
-    H = s_(k+1) - s_k: p = p_k + v_k H + u_k H^2 / 2 + (u_(k-1) - u_k)(d H - d^2 / 2),
-    v = v_k + u_k H + (u_(k-1) - u_k) d. The odometry is exact (no noise) and the agent advances
-    it to s_k under the input in force, so the sampled states must agree to rounding (1e-9 m).
-    The paper's model has d = 0 and H = h_k: the team still reaches consensus.
+    ``commanded`` is [(since ns, u)] of the agent's inputs, oldest first; the path says what
+    the robot applied. Returns (int |a - u| dt, int |a - u| (end - t) dt): the most the
+    velocity and the position of a sample at end_ns can be off, whatever the odometry's stamp
+    in the interval.
+    """
+    since = [t for t, _ in commanded]
+    times = sorted({start_ns, end_ns, *(t for t in since if start_ns < t < end_ns),
+                    *(entry[0] for entry in path if start_ns < entry[0] < end_ns)})
+    ends = [entry[0] for entry in path]
+    velocity, position = 0.0, 0.0
+    for a, b in zip(times, times[1:]):
+        applied = path[bisect.bisect_left(ends, b)][3][:2]
+        j = bisect.bisect_right(since, a) - 1
+        assumed = commanded[j][1] if j >= 0 else 0.0
+        gap = np.abs(applied - assumed)
+        velocity = velocity + gap * (b - a) * 1e-9
+        position = position + gap * ((end_ns - a) ** 2 - (end_ns - b) ** 2) * 0.5e-18
+    return velocity, position
+
+
+def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_robot_did():
+    """
+    Each robot is driven by the sampled law, and each sample is its robot's state then.
+
+    Robot i samples at s_k (on /consensus/timing) and commands u_k = -L_k K x(t_k), computed
+    here from the sampled states, from c_k on. The plants' exact paths are logged: every
+    acceleration a robot integrated is one of its u_k, in order. A sample is the newest
+    odometry (exact: no noise) advanced to s_k under the inputs the agent commanded; it misses
+    only what the robot's own latency changed: while a command was on its way, the robot still
+    had the input before. So |v_sampled - v(s_k)| <= int |a - u| dt and |p_sampled - p(s_k)| <=
+    int |a - u| (s_k - t) dt over the state_timeout before s_k (the oldest odometry an agent
+    uses), plus rounding (1e-9). CI found samples advanced under u_k from before c_k.
     """
     config = team_config()
-    logs = []
-    supervisor, _, _ = run_team(config, watch_plants=lambda plants: logs.extend(
-        switches_of(plant) for plant in plants))
+    paths = []
+    supervisor, _, _ = run_team(config, watch_plants=lambda plants: paths.extend(
+        path_of(plant) for plant in plants))
     report = supervisor.report
     assert report["outcome"] == "finished", report["reason"]
     got = supervisor.trajectories()
@@ -156,29 +188,27 @@ def test_a_double_integrator_team_reaches_consensus_each_step_as_the_model_predi
 
     gain, _ = controller(config.region)
     schedule = draw_schedule(config)
-    sampled = {(i, k): s for i, k, s, _ in supervisor.machine.timing}
-    assert len(sampled) == config.agents * (config.steps + 1)
-    previous = np.zeros((config.agents, config.dimensions))
+    timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
+    assert len(timing) == config.agents * (config.steps + 1)
+    inputs = np.array([
+        -(laplacian(schedule.weights[schedule.topology_index[k]]) @ (
+            gain[0] * p[k] + gain[1] * v[k])) for k in range(config.steps)])
     checked = 0
-    for k in range(config.steps):
-        rows = laplacian(schedule.weights[schedule.topology_index[k]])
-        u = -(rows @ (gain[0] * p[k] + gain[1] * v[k]))
-        for i in range(config.agents):
-            s = sampled[i, k]
-            big_h = (sampled[i, k + 1] - s) * 1e-9
-            acted = [t for t, value in logs[i]
-                     if s <= t and np.allclose(value[:2], u[i], rtol=0, atol=1e-12)]
-            d = (acted[0] - s) * 1e-9 if acted else 0.0   # none: u_k equals u_(k-1)
-            du = previous[i] - u[i]
-            assert acted or np.allclose(du, 0.0), (k, i)
-            expected_p = p[k, i] + v[k, i] * big_h + u[i] * big_h ** 2 / 2 + du * (
-                d * big_h - d * d / 2)
-            expected_v = v[k, i] + u[i] * big_h + du * d
-            np.testing.assert_allclose(p[k + 1, i], expected_p, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(v[k + 1, i], expected_v, rtol=0, atol=1e-9)
+    for i in range(config.agents):
+        commanded = [(timing[i, k][1], inputs[k, i]) for k in range(config.steps)]
+        applied = [entry[3][:2] for entry in paths[i] if entry[0] <= commanded[-1][0]]
+        order = [[k for k in range(config.steps)
+                  if np.allclose(a, inputs[k, i], rtol=0, atol=1e-12)]
+                 for a in applied if np.any(a)]   # zero: before the first command
+        assert all(len(matches) == 1 for matches in order), f"robot {i} had an input not u_k"
+        assert [m[0] for m in order] == sorted(m[0] for m in order), f"robot {i}: out of order"
+        for k in range(config.steps + 1):
+            position, velocity = state_on(paths[i], timing[i, k][0])
+            dv, dp = mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9), timing[i, k][0])
+            assert np.all(np.abs(v[k, i] - velocity[:2]) <= dv + 1e-9), (i, k)
+            assert np.all(np.abs(p[k, i] - position[:2]) <= dp + 1e-9), (i, k)
             checked += 1
-        previous = u
-    assert checked == config.agents * config.steps
+    assert checked == config.agents * (config.steps + 1)
 
     timing = report["timing"]
     # the report is written once the last states are in, before their commands are timed

@@ -14,6 +14,7 @@ from sample_consensus.robots import (
     Limits,
     Odometry,
     PointRobot,
+    RobotLink,
     UnicycleRobot,
     hand_point,
     hand_velocity,
@@ -139,3 +140,37 @@ def test_commands_act_after_their_latency_in_order():
 
 def test_the_velocity_reference_is_the_double_integrators_velocity():
     np.testing.assert_allclose(velocity_reference([1.0, -2.0], [0.5, 0.1], 0.4), [1.2, -1.96])
+
+
+def test_odometry_is_advanced_under_each_input_only_from_when_it_was_commanded():
+    """
+    Odometry at 0 s, u_1 commanded at 0.01 s and u_2 at 0.03 s, sampled at 0.05 s.
+
+    The robot had u_0 = 0 before 0.01 s (an agent's input cannot act before it is sent): the
+    sample is the robot's exact path over the three pieces, here integrated by a PointRobot.
+    CI found samples advanced under u_2 from the odometry's stamp on.
+    """
+    link = RobotLink("double_integrator", "accel", 2)
+    link.on_odometry(Odometry(0, "map", "base_link", (1.0, 2.0, 0.0), orientation_of(0.0),
+                              (0.5, -0.2, 0.0), (0.0, 0.0, 0.0)))
+    first, second = [0.3, -0.1], [-0.4, 0.2]
+    link.hold(first, np.zeros((2, 2)), 5_000_000, 10_000_000)
+    link.hold(second, np.zeros((2, 2)), 25_000_000, 30_000_000)
+
+    def path(*pieces):
+        robot = PointRobot([1.0, 2.0], [0.5, -0.2])
+        for duration, acceleration in pieces:
+            robot.step(duration, acceleration=acceleration)
+        return robot
+
+    robot = path((0.01, [0.0, 0.0]), (0.02, first), (0.02, second))
+    np.testing.assert_allclose(link.sample(50_000_000),
+                               np.stack([robot.position, robot.velocity], axis=-1), atol=1e-15)
+    # odometry after the second command: only the second acts, and the first is forgotten
+    robot = path((0.01, [0.0, 0.0]), (0.02, first), (0.01, second))
+    link.on_odometry(Odometry(40_000_000, "map", "base_link", (*robot.position, 0.0),
+                              orientation_of(0.0), (*robot.velocity, 0.0), (0.0, 0.0, 0.0)))
+    assert len(link.inputs) == 1
+    robot.step(0.02, acceleration=second)
+    np.testing.assert_allclose(link.sample(60_000_000),
+                               np.stack([robot.position, robot.velocity], axis=-1), atol=1e-15)
