@@ -29,6 +29,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-cvxpy-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-threadpoolctl-pip</exec_depend>
   <!-- mcap and mcap-ros2-support (imported as mcap, mcap_ros2) have no rosdep key that we could
        find; install them from requirements/ (pinned per Python version) -->
 

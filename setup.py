@@ -30,6 +30,7 @@ setup(
         "rosbags",
         "cvxpy",
         "clarabel",
+        "threadpoolctl",
     ],
     zip_safe=True,
     maintainer="sample_consensus maintainers",

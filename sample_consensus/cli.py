@@ -931,6 +931,8 @@ def main(argv=None) -> int:
     # background job of a non-interactive shell inherits it ignored (Ctrl-C by PID did nothing).
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
+    from .blas import one_blas_thread
+    one_blas_thread()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

@@ -7,6 +7,7 @@ from typing import Callable
 
 import rclpy
 
+from .blas import one_blas_thread
 from .errors import InputError
 
 #: s of one spin of the executor between checks of whether to end.
@@ -131,6 +132,7 @@ def node_main(prog: str, argv, build) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     faulthandler.register(signal.SIGUSR1, all_threads=True)   # the launcher's "where are you?"
+    one_blas_thread()
     stop = []
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda number, frame: stop.append(number))

@@ -17,7 +17,10 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
 
+from sample_consensus.blas import one_blas_thread  # noqa: E402
 from sample_consensus.config import from_mapping  # noqa: E402
+
+one_blas_thread()   # the in-process nodes' certificates, as in their processes
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"

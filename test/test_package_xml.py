@@ -16,7 +16,8 @@ ROSDEP_KEYS = {
     "cvxpy": "python3-cvxpy-pip", "hypothesis": "python3-hypothesis",
     "matplotlib": "python3-matplotlib", "mcap": None, "mcap_ros2": None,
     "numpy": "python3-numpy", "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip",
-    "scipy": "python3-scipy", "tqdm": "python3-tqdm", "yaml": "python3-yaml",
+    "scipy": "python3-scipy", "threadpoolctl": "python3-threadpoolctl-pip", "tqdm": "python3-tqdm",
+    "yaml": "python3-yaml",
 }
 #: Test tools that are run rather than imported: the netns tests' `ip`, the colcon build test,
 #: and pytest-timeout (setup.cfg's timeout).
