@@ -6,7 +6,8 @@ each reader in the order written; messages of different writers (the sample and 
 of one sample, two agents' states) arrive in any order; a reader matches late (its discovery
 completes whenever the adversary says); a process may crash at any event (the messages it had
 sent may be lost, but only a suffix of each writer's), freeze and resume (its queue grows
-meanwhile); a hostile sender may inject states and topologies. Time is virtual and passes only
+meanwhile, up to the writers' keep-last ``history`` if one is given: then a frozen reader loses
+the oldest); a hostile sender may inject states and topologies. Time is virtual and passes only
 when the adversary advances it; a message not delivered within ``latency`` of virtual time is
 delivered before time passes further, unless its reader is frozen.
 
@@ -73,10 +74,14 @@ class Network:
     """Supervisor + agent processes (``groups`` of agent ids) on a virtual network."""
 
     def __init__(
-        self, config, groups, *, latency: float = 0.1, supervisor_options=None, agent_options=None
+        self, config, groups, *, latency: float = 0.1, supervisor_options=None, agent_options=None,
+        history: int | None = None,
     ):
         self.config = config
         self.latency = latency
+        #: a reliable keep-last writer's depth: a reader that has not taken this many newer
+        #: messages of a writer never gets the older ones (None: keep all)
+        self.history = history
         self.now = 0.0
         options = {"run_id": "run-under-test", **(supervisor_options or {})}
         self.supervisor = SupervisorMachine(config, now=0.0, **options)
@@ -110,7 +115,7 @@ class Network:
         seq = self.seq[writer] = self.seq.get(writer, -1) + 1
         for reader in self.readers(kind):
             if reader not in self.dead:
-                self.channels.setdefault((writer, reader), deque()).append(
+                self.channels.setdefault((writer, reader), deque(maxlen=self.history)).append(
                     Message(writer, seq, kind, payload, self.now))
 
     def _deliver_actions(self, source, actions) -> None:

@@ -40,11 +40,11 @@ def team(agents=5, steps=12, switch_every=1, seed=7, dimensions=2):
     )
 
 
-def network(config, groups=None, policy="abort", latency=0.1, **agent_options):
+def network(config, groups=None, policy="abort", latency=0.1, history=None, **agent_options):
     groups = groups or [[i] for i in range(config.agents)]
     net = Network(config, groups, latency=latency,
                   supervisor_options=dict(agent_timeout=TIMEOUT, on_agent_loss=policy),
-                  agent_options=agent_options)
+                  agent_options=agent_options, history=history)
     discover_all(net)
     return net
 
@@ -483,6 +483,27 @@ def test_an_agent_frozen_longer_than_the_timeout_is_dropped_and_ends_quietly(see
     assert not [
         r for name, r in record.reports if name == f"agent_{frozen}" and r.level == Level.ERROR
     ]
+    assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_an_agent_that_lost_the_re_issue_dropping_it_still_leaves_the_team(seed):
+    """
+    Frozen while the writers' keep-last history overflowed, it never gets its re-issue.
+
+    The CI process test: the agent stayed blocked on its last sample until the run ended. A later
+    sample whose topology gives it no edge says the same as the re-issue: it was dropped.
+    """
+    config = team(5, steps=300)
+    frozen = seed % 5
+    net = network(config, policy="drop", supervisor_timeout=5.0, history=8)
+    record = net.run(seeded(seed), faults=freeze(frozen, 1.0, 3.0))
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [frozen]
+    left = [r.message for name, r in record.reports
+            if name == f"agent_{frozen}" and r.message in ("dropped from the team", "finished")]
+    assert left[:1] == ["dropped from the team"], left
+    assert net.hosts[frozen].agents[0].failure is None
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
 
 

@@ -37,6 +37,11 @@ SUPERVISOR_TOPICS = (SAMPLE_TOPIC, RUN_STATUS_TOPIC)
 RECENT_INSTANTS = 4
 
 
+def counts_summary(dropped: dict[str, int]) -> str:
+    """Say what was refused, 'cause=count,...': a status value."""
+    return ",".join(f"{cause}={count}" for cause, count in sorted(dropped.items()))
+
+
 class InstantStates:
     """The states a process holds of one instant: a row per agent of the team, and which are in."""
 
@@ -83,8 +88,8 @@ class AgentMachine:
         now: float = 0.0,
         start_timeout: float = AGENT_START_TIMEOUT,
         supervisor_timeout: float = SUPERVISOR_TIMEOUT,
-        sample_of: dict[int, int] | None = None,
-        states: StateBuffer | None = None,
+        sample_of: dict[int, int],
+        states: StateBuffer,
         external: bool = False,
     ):
         self.config = config
@@ -92,7 +97,7 @@ class AgentMachine:
         self.external = external
         self.measured: dict[int, object] = {}               # t ns -> the robot's state or fault
         #: k of each sampling instant t_k (ns), from the schedule of the config's seed
-        self.sample_of = schedule_index(config) if sample_of is None else sample_of
+        self.sample_of = sample_of
         self.agent_id = agent_id
         self.start_timeout = start_timeout
         self.supervisor_timeout = supervisor_timeout
@@ -107,8 +112,7 @@ class AgentMachine:
         self.taken: tuple[int, int, int] | None = None  # the last sample whose input was computed
         self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
         #: the process's buffer (HostMachine's), shared by its agents
-        self.neighbour_states = (StateBuffer(config.agents, self.layout.size) if states is None
-                                 else states)
+        self.neighbour_states = states
         self.dropped: dict[str, int] = {}
         self.finished = False
         self.failure: str | None = None
@@ -124,11 +128,8 @@ class AgentMachine:
     def name(self) -> str:
         return agent_name(self.agent_id)
 
-    def dropped_summary(self) -> str:
-        return ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
-
     def report(self, message: str, level: Level = Level.OK, **values) -> Report:
-        values = {"agent_id": self.agent_id, "dropped": self.dropped_summary(), **values}
+        values = {"agent_id": self.agent_id, "dropped": counts_summary(self.dropped), **values}
         return Report(self.agent_id, message, level, tuple((k, str(v)) for k, v in values.items()))
 
     def _drop(self, cause: str, detail: str, level: str = "warning") -> list:
@@ -233,6 +234,10 @@ class AgentMachine:
         self.started = True
         if self.finished:
             return []
+        if self.sample_of.get(stamp_ns) != k:
+            return self._drop(
+                "sample off the schedule", f"sample {k} at t={stamp_ns} ns", level="error"
+            )
         if self.external and measured is not None:
             self.measured.setdefault(stamp_ns, measured)
         self.pending_samples.append((k, stamp_ns, topology_id))
@@ -279,10 +284,6 @@ class AgentMachine:
     def _next_sample(self) -> list:
         """Start the next queued sample: step to it and publish, or recompute a re-issue."""
         k, stamp_ns, topology_id = self.pending_samples.popleft()
-        if self.sample_of.get(stamp_ns) != k:
-            return self._drop(
-                "sample off the schedule", f"sample {k} at t={stamp_ns} ns", level="error"
-            )
         if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
             if (
                 self.taken is not None
@@ -295,6 +296,8 @@ class AgentMachine:
             return self._drop("duplicate sample", f"sample {k} at t={stamp_ns} ns")
         if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
             return self._drop("stale sample", f"sample {k} at t={stamp_ns} ns")
+        if self.last_stamp_ns is not None and k > self.sample_of[self.last_stamp_ns] + 1:
+            return self._leave(k)   # the team went on without this agent (_leave_if_dropped_later)
         actions = []
         if self.external:
             measured = self.measured.pop(stamp_ns, "not measured")
@@ -335,6 +338,24 @@ class AgentMachine:
                     return True
         return False
 
+    def _leave(self, k: int) -> list:
+        """Leave the team the supervisor dropped this agent from, at sample k: hold zero, end."""
+        self.finished = True
+        self.held_input = np.zeros_like(self.held_input)
+        self.pending_samples.clear()
+        return [self.report("dropped from the team", sample=k)]
+
+    def _leave_if_dropped_later(self) -> list:
+        """
+        Leave if a sample beyond the next one has come: the team went on without this agent.
+
+        The supervisor issues sample k + 2 only once every member's state of k + 1 is in, so one
+        that comes while this agent has not started k + 1 says that it was dropped: the re-issue
+        that said so was lost (a reader frozen while the writers' keep-last history overflowed).
+        """
+        beyond = [later for later, _, _ in self.pending_samples if later > self.current[0] + 1]
+        return self._leave(beyond[0]) if beyond else []
+
     def _advance(self) -> list:
         """Take every step the messages received so far allow."""
         actions = []
@@ -359,19 +380,16 @@ class AgentMachine:
                 continue
             k, stamp_ns, topology_id = self.current
             if topology_id not in self.rows:
-                return actions   # its topology is still on its way
+                return actions + self._leave_if_dropped_later()   # its topology is on its way
             row, neighbours = self.rows[topology_id]
             if not row.any():
-                self.finished = True
-                self.held_input = np.zeros_like(self.held_input)
-                self.pending_samples.clear()
-                return actions + [self.report("dropped from the team", sample=k)]
+                return actions + self._leave(k)
             # our own state is in since the sample started
             states = self.neighbour_states[stamp_ns]
             missing = neighbours[~states.have[neighbours]]
             if missing.size:
                 if not self._route_around(missing.tolist()):
-                    return actions
+                    return actions + self._leave_if_dropped_later()
                 continue
             # the agents the row does not name add exact zeros: as if their states were zero
             self.held_input = self.law.input(
@@ -401,18 +419,15 @@ class HostMachine:
                          **agent_options)
             for agent_id in ids
         ]
-        self.members = {agent.agent_id: agent for agent in self.agents}
+        self.members = set(ids)
         self.name = f"agent_host_{self.agents[0].agent_id}"
         self.dropped: dict[str, int] = {}
         self._last_heartbeat = now
         self._intruders: set[tuple] = set()
 
-    def dropped_summary(self) -> str:
-        return ",".join(f"{cause}={count}" for cause, count in sorted(self.dropped.items()))
-
     def report(self, message: str, level: Level = Level.OK) -> Report:
         """Make a status of the process itself (no agent id), with what it has refused."""
-        return Report(None, message, level, (("dropped", self.dropped_summary()),))
+        return Report(None, message, level, (("dropped", counts_summary(self.dropped)),))
 
     def _drop(self, cause: str, detail: str) -> list:
         self.dropped[cause] = self.dropped.get(cause, 0) + 1
