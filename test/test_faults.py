@@ -324,7 +324,9 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
-        assert summary["outcome"] == "finished" and summary["lost_agents"] == []
+        # seen once in 12 loops: two healthy agents lost, cause not found; say what the judge saw
+        assert summary["outcome"] == "finished" and summary["lost_agents"] == [], (
+            summary["events"], summary.get("dropped_messages"), stderr[-2000:])
         assert summary["team"] == list(range(6))
         got = np.load(out / "trajectories.npz")
         expected = _reference(config)
