@@ -236,9 +236,11 @@ class RobotLink:
         self.frame, self.hand_offset, self.state_timeout = frame, hand_offset, state_timeout
         self.odometry: Odometry | None = None
         self.refused: str | None = None       # why the newest odometry was refused
-        #: (since ns, u m/s^2) of the inputs commanded, oldest first: the newest odometry's on
-        self.inputs: list[tuple[float, np.ndarray]] = [(-math.inf, np.zeros(dimensions))]
-        self.held: tuple | None = None        # (u_k, v_k, t_k ns) of the command being sent
+        #: (since ns, u m/s^2) of the inputs commanded, oldest first: the newest odometry's on;
+        #: held: (u_k, v_k, t_k ns) of the command being sent
+        self.inputs: list[tuple[float, np.ndarray]]
+        self.held: tuple | None
+        self.stop()
 
     def on_odometry(self, odometry: Odometry) -> str | None:
         """Take a robot's odometry; return why it is refused (and remember it), else None."""
@@ -302,8 +304,6 @@ class RobotLink:
         """
         held_input = np.asarray(held_input, float).reshape(self.dimensions)
         self.inputs.append((int(since_ns), held_input))
-        if self.odometry is not None:
-            self._forget_inputs_before(self.odometry.stamp_ns)
         self.held = (held_input, np.asarray(sampled_state, float)[:, 1], int(sampled_ns))
 
     def stop(self) -> None:

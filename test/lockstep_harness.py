@@ -92,6 +92,9 @@ class Network:
         self.dead: set = set()                   # endpoints: SUPERVISOR or a host index
         self.frozen: set = set()
         self.deaf: set = set()                   # endpoints that tick but read nothing
+        #: (host, reader) -> virtual time before which the host's messages to the reader stay
+        #: queued: the transport holding streams back after the reader's stall
+        self.held: dict[tuple, float] = {}
         self.flood = 0                           # refused messages the supervisor reads per tick
         self.discovered: set = set()             # hosts whose readers have matched
         self.record = Record()
@@ -216,9 +219,15 @@ class Network:
     def awake(self, endpoint) -> bool:
         return endpoint not in self.dead and endpoint not in self.frozen
 
+    def writer_host(self, writer: tuple) -> int | None:
+        if writer[0] == "agent":
+            return self.host_of[writer[1]]
+        return writer[1] if writer[0] == "host" else None
+
     def deliverable(self) -> list:
         return sorted(
-            (key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf),
+            (key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf
+             and self.now >= self.held.get((self.writer_host(key[0]), key[1]), 0.0)),
             key=repr,
         )
 
@@ -241,11 +250,8 @@ class Network:
         self.dead.add(endpoint)
         for key in list(self.channels):
             writer, reader = key
-            writes_here = (
-                (writer[0] == "agent" and self.host_of[writer[1]] == endpoint)
-                or (writer[0] == "host" and writer[1] == endpoint)
-                or (writer[0] == SUPERVISOR == endpoint)
-            )
+            writes_here = (self.writer_host(writer) == endpoint
+                           or (writer[0] == SUPERVISOR == endpoint))
             if reader == endpoint:
                 del self.channels[key]
             elif writes_here:

@@ -19,7 +19,8 @@ from sample_consensus.controller import agent_law
 from sample_consensus.topology import laplacian
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
-from sample_consensus.lockstep import HEARTBEAT_PERIOD, RUN_STATUS_PERIOD, Level, Phase
+from sample_consensus.lockstep import (HEARTBEAT_PERIOD, MAX_AWAKE_GAP, RUN_STATUS_PERIOD,
+                                       AwakeClock, Level, Phase)
 from sample_consensus.simulate import simulate
 
 TIMEOUT = 1.0
@@ -413,7 +414,7 @@ def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatc
     """
     if not awake_clock:   # and the deafness guard, which also sees a frozen judge hear nobody
         monkeypatch.setattr(
-            "sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"),)
+            "sample_consensus.lockstep.AwakeClock.__init__.__defaults__", (float("inf"), 0.0)
         )
         monkeypatch.setattr("sample_consensus.lockstep.supervisor.DEAF_AFTER", float("inf"))
     config = team(6, steps=400)
@@ -424,6 +425,61 @@ def test_a_frozen_supervisor_never_loses_a_healthy_agent(awake_clock, monkeypatc
         assert_inputs_match_reference(config, record)
     else:
         assert record.ended["lost_agents"] != []
+
+
+@pytest.mark.parametrize("recovery", [True, False], ids=["recovery", "no recovery (before)"])
+def test_streams_held_back_after_the_supervisors_stall_lose_nobody(recovery, monkeypatch):
+    """
+    The loop failure: frozen 2.5 s, the supervisor lost two healthy agents after it resumed.
+
+    Fast DDS held some writers' streams to the resumed reader back for up to 2.2 s
+    (benchmarks/resume_delay.py): here everything hosts 0 and 3 send the supervisor stays queued
+    until 2.2 s after it resumes. The recovery after a long stall covers that; without it (the
+    bug, kept to show that the schedule reproduces it) both are lost.
+    """
+    if not recovery:
+        monkeypatch.setattr("sample_consensus.lockstep.AwakeClock.__init__.__defaults__",
+                            (MAX_AWAKE_GAP, 0.0))
+    config = team(6, steps=400)
+    net = network(config, policy="drop", supervisor_timeout=5.0)
+
+    def hold_back(n):
+        n.held.update({(host, SUPERVISOR): n.now + 2.2 for host in (0, 3)})
+
+    record = net.run(seeded(2), faults=[*freeze(SUPERVISOR, 1.0, 2.5, first_tick=True),
+                                        (3.5, hold_back)])
+    if recovery:
+        assert record.ended["outcome"] == "finished" and record.ended["lost_agents"] == []
+        assert_inputs_match_reference(config, record)
+    else:
+        assert record.ended["lost_agents"] == [0, 3]
+
+
+def test_the_awake_clock_skips_a_stall_and_the_recovery_after_a_long_one():
+    clock = AwakeClock(0.0, max_gap=0.25, recovery=3.0)
+    ticks = [round(0.02 * i, 2) for i in range(1, 51)]          # 1 s of ticks: all awake
+    for t in ticks:
+        clock.tick(t)
+    assert clock.awake == pytest.approx(1.0)
+    clock.tick(1.8)                         # a short stall (0.8 s): counts 0.25, no recovery
+    assert clock.awake == pytest.approx(1.25)
+    clock.tick(1.82)
+    assert clock.awake == pytest.approx(1.27)
+    clock.tick(4.32)                        # a long stall (2.5 s): 0.25, then 3 s not awake
+    assert clock.awake == pytest.approx(1.52)
+    for t in [4.32 + 0.02 * i for i in range(1, 150)]:
+        clock.tick(t)
+    assert clock.awake == pytest.approx(1.52)
+    clock.tick(7.42)                        # 0.1 s past the recovery
+    assert clock.awake == pytest.approx(1.62)
+
+
+def test_a_judge_starved_into_long_stall_after_long_stall_still_advances():
+    """Each long stall re-arms the recovery, and still counts its longest gap: no hang."""
+    clock = AwakeClock(0.0, max_gap=0.25, recovery=3.0)
+    for i in range(1, 41):
+        clock.tick(1.2 * i)
+    assert clock.awake == pytest.approx(40 * 0.25)
 
 
 @pytest.mark.parametrize("seed", range(6))

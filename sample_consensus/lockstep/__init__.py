@@ -44,6 +44,13 @@ RUN_STATUS_PERIOD = 0.5
 #: A longer gap is the judge's own stall (a frozen or starved process): its messages are still
 #: queued, so that time is nobody's silence.
 MAX_AWAKE_GAP = 0.25
+#: A judge's stall longer than LONG_STALL is followed by RESUME_RECOVERY s that do not count as
+#: awake either: Fast DDS then holds some reliable streams to the resumed reader back for up to
+#: about 2.2 s before it delivers what was sent meanwhile, over shared memory and UDP alike
+#: (none after a 1 s freeze; benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two
+#: healthy agents that way, their states and heartbeats arriving 2 s after it resumed.
+LONG_STALL = 1.0
+RESUME_RECOVERY = 3.0
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
 LOSS_POLICIES = ("abort", "drop")
 
@@ -177,18 +184,28 @@ class AwakeClock:
 
     A gap between two ticks counts at most ``MAX_AWAKE_GAP``: when a process is frozen or starved,
     the messages sent to it meanwhile are still queued, unread, so the gap is its own stall, not
-    the silence of whoever it judges. Silences are measured on this clock.
+    the silence of whoever it judges. After a gap over ``LONG_STALL`` the next ``recovery`` s do
+    not count either: the transport is still delivering what that stall held up. A judge
+    starved into one long stall after another still advances, by ``max_gap`` a stall.
+    Silences are measured on this clock.
     """
 
-    def __init__(self, now: float, max_gap: float = MAX_AWAKE_GAP):
+    def __init__(self, now: float, max_gap: float = MAX_AWAKE_GAP,
+                 recovery: float = RESUME_RECOVERY):
         self.max_gap = max_gap
+        self.recovery = recovery
         self.last_tick = now
         self.awake = 0.0
+        self.recovering_until = now
 
     def tick(self, now: float) -> float:
-        gap = now - self.last_tick
+        if now - self.last_tick > LONG_STALL:   # counts as the longest gap, then recovers
+            self.awake += min(now - self.last_tick, self.max_gap)
+            self.recovering_until = now + self.recovery
+        else:
+            counted_from = max(self.last_tick, self.recovering_until)
+            self.awake += min(max(now - counted_from, 0.0), self.max_gap)
         self.last_tick = max(now, self.last_tick)
-        self.awake += min(max(gap, 0.0), self.max_gap)
         return self.awake
 
 
