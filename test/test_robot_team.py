@@ -28,6 +28,7 @@ from sample_consensus.plant import PlantNode
 from sample_consensus.protocol import experiment_overrides
 from sample_consensus.robots import hand_point
 from sample_consensus.schedule import draw_schedule, initial_state
+from sample_consensus.simulate import simulate
 from sample_consensus.spin import Spinner
 from sample_consensus.supervisor import SupervisorNode
 from sample_consensus.topology import laplacian
@@ -216,6 +217,79 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     assert 0 < timing["command_delay_s"]["p50"] <= timing["command_delay_s"]["max"] < config.hmax
     assert timing["certified_input_delay_s"] == 0.0   # the paper's certificate: u_k at t_k
     assert timing["delay_within_certificate"] is False
+
+
+def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator():
+    """
+    The robots' samples against ``simulate`` on the same schedule, within a bound stated here.
+
+    e_k = x_k (robots, sampled) - x_k (simulator) obeys e_(k+1) = S_k e_k + w_k, with S_k the
+    sampled law of the schedule and w_k what the robots did other than the model:
+      w_v = |u| |H - h| + int |a - u| dt + eta_v(k+1) + eta_v(k),
+      w_p = (|v| + eta_v(k)) |H - h| + |u| |H^2 - h^2| / 2 + int |a - u| (s_(k+1) - t) dt
+            + eta_p(k+1) + eta_p(k) + h eta_v(k),
+    per agent and axis: H = s_(k+1) - s_k the interval its robot really had (paced sampling
+    jitter), a the accelerations its plant integrated at 200 Hz (the command delay: u_(k-1)
+    until the first step after u_k arrived), eta the sample's error from the robot's latency
+    (as in the test above; no odometry noise here). The disagreement part contracts: its V
+    (T^-1 per agent) grows by at most rho_k = max over L_k's nonzero eigenvalues of
+    sigma_max(T^-1 S(h_k, lambda) T), with Phi and Gamma written out here, plus ||T^-1|| ||w||;
+    the mean part (1^T L = 0) only accumulates. So |e| <= mean bound + ||T|| V bound, + 1e-9.
+    """
+    config = team_config()
+    paths = []
+    supervisor, _, _ = run_team(config, watch_plants=lambda plants: paths.extend(
+        path_of(plant) for plant in plants))
+    assert supervisor.report["outcome"] == "finished", supervisor.report["reason"]
+    got = supervisor.trajectories()
+    p, v = got["position"][0], got["velocity"][0]
+    gain, transform = controller(config.region)
+    expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
+    error = np.stack([p - expected.position[0], v - expected.velocity[0]], axis=-1)
+
+    schedule = draw_schedule(config)
+    laplacians = [laplacian(schedule.weights[schedule.topology_index[k]])
+                  for k in range(config.steps)]
+    inputs = np.array([-(laplacians[k] @ (gain[0] * p[k] + gain[1] * v[k]))
+                       for k in range(config.steps)])
+    timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
+    t_inv = np.linalg.inv(transform)
+    agents = range(config.agents)
+
+    def latency_error(i, k):
+        """(eta_v, eta_p) of robot i's sample k, from its path (the test above's bound)."""
+        commanded = [(timing[i, j][1], inputs[j, i]) for j in range(k)]
+        return mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9), timing[i, k][0])
+
+    mean_bound = np.abs(error[0].mean(axis=0))          # (dimensions, 2): position, velocity
+    v_bound = np.sqrt(sum(np.sum((t_inv @ (error[0, i] - error[0].mean(axis=0)).T) ** 2)
+                          for i in agents))
+    eta = [latency_error(i, 0) for i in agents]
+    for k in range(config.steps):
+        h = schedule.h_ns[k] * 1e-9
+        phi, gamma = np.array([[1.0, h], [0.0, 1.0]]), np.array([h * h / 2, h])
+        rho = max(np.linalg.norm(t_inv @ (phi - lam * np.outer(gamma, gain)) @ transform, 2)
+                  for lam in np.linalg.eigvalsh(laplacians[k])[1:])
+        assert rho < 1
+        eta_next = [latency_error(i, k + 1) for i in agents]
+        w = np.zeros((config.agents, config.dimensions, 2))
+        for i in agents:
+            start, end = timing[i, k][0], timing[i, k + 1][0]
+            interval, u = (end - start) * 1e-9, np.abs(inputs[k, i])
+            off_v, off_p = mismatch(paths[i], [(start, inputs[k, i])], start, end)
+            jitter = abs(interval - h)
+            (now_v, now_p), (next_v, next_p) = eta[i], eta_next[i]
+            w[i, :, 1] = u * jitter + off_v + next_v + now_v
+            w[i, :, 0] = ((np.abs(v[k, i]) + now_v) * jitter + u * abs(interval ** 2 - h ** 2) / 2
+                          + off_p + next_p + now_p + h * now_v)
+        eta = eta_next
+        mean_bound = np.stack([mean_bound[:, 0] + h * mean_bound[:, 1] + w[..., 0].mean(axis=0),
+                               mean_bound[:, 1] + w[..., 1].mean(axis=0)], axis=-1)
+        v_bound = rho * v_bound + np.linalg.norm(t_inv, 2) * np.linalg.norm(w)
+        bound = mean_bound[None] + np.linalg.norm(transform, 2) * v_bound
+        assert np.all(np.abs(error[k + 1]) <= bound + 1e-9), (k + 1, error[k + 1], bound)
+    assert np.abs(error).max() > 1e-6          # the robots are no exact model: the bound is used
+    assert np.abs(error).max() < 0.1           # and it stays useful: under 0.1 m and m/s
 
 
 def test_a_unicycle_team_reaches_rendezvous_with_its_hand_points():
