@@ -20,15 +20,18 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 LOW_PERIOD = 1.0          # s between the writer's messages on the slow topic
-WARM_UP = 4.2             # s from the writer's start to the freeze: discovery done
+READY_TIMEOUT = 60.0      # s for the reader to take a first message (matched)
 AFTER = 6.0               # s the writer goes on after the resume
 
 
-def _reader(seconds: float) -> None:
+def _reader() -> None:
+    """Print every message taken, with its arrival time, until SIGTERM."""
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import UInt64
 
     from sample_consensus.protocol import STREAM_QOS
@@ -40,15 +43,20 @@ def _reader(seconds: float) -> None:
             UInt64, f"/resume_delay/{topic}",
             lambda msg, topic=topic: print(json.dumps([topic, msg.data, time.time()]), flush=True),
             STREAM_QOS)
-    end = time.time() + seconds
-    while time.time() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.destroy_node()
-    rclpy.try_shutdown()
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def _writer(seconds: float) -> None:
+    """Send on both topics for ``seconds`` (or until SIGTERM), printing what was sent when."""
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import UInt64
 
     from sample_consensus.lockstep import HEARTBEAT_PERIOD
@@ -61,15 +69,19 @@ def _writer(seconds: float) -> None:
     periods = {"low": LOW_PERIOD, "beat": HEARTBEAT_PERIOD}
     sent = {"low": 0, "beat": 0}
     start = time.time()
-    while time.time() < start + seconds:
-        for topic, writer in writers.items():
-            if time.time() - start >= sent[topic] * periods[topic]:
-                writer.publish(UInt64(data=sent[topic]))
-                print(json.dumps([topic, sent[topic], time.time()]), flush=True)
-                sent[topic] += 1
-        rclpy.spin_once(node, timeout_sec=0.005)
-    node.destroy_node()
-    rclpy.try_shutdown()
+    try:
+        while time.time() < start + seconds and rclpy.ok():
+            for topic, writer in writers.items():
+                if time.time() - start >= sent[topic] * periods[topic]:
+                    writer.publish(UInt64(data=sent[topic]))
+                    print(json.dumps([topic, sent[topic], time.time()]), flush=True)
+                    sent[topic] += 1
+            rclpy.spin_once(node, timeout_sec=0.005)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def _lines(text: str) -> dict:
@@ -85,33 +97,45 @@ def _lines(text: str) -> dict:
 def trial(env: dict, freeze: float) -> float:
     """Freeze the reader ``freeze`` s; return the longest a message was held back past resume."""
     me = [sys.executable, os.path.abspath(__file__)]
-    seconds = WARM_UP + freeze + AFTER
-    reader = subprocess.Popen([*me, "--role", "reader", "--seconds", str(seconds + 6)],
+    reader = subprocess.Popen([*me, "--role", "reader"], env=env, stdout=subprocess.PIPE,
+                              text=True, start_new_session=True)
+    writer = subprocess.Popen([*me, "--role", "writer", "--seconds", str(READY_TIMEOUT + freeze
+                                                                         + AFTER)],
                               env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(2.0)
-    writer = subprocess.Popen([*me, "--role", "writer", "--seconds", str(seconds)],
-                              env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    lines = []
+    taker = threading.Thread(target=lambda: lines.extend(reader.stdout), daemon=True)
+    taker.start()
     try:
-        time.sleep(WARM_UP)
+        deadline = time.monotonic() + READY_TIMEOUT
+        while not lines and time.monotonic() < deadline:   # matched: messages come in
+            time.sleep(0.05)
+        if not lines:
+            raise RuntimeError(f"the reader took nothing in {READY_TIMEOUT} s")
+        time.sleep(1.0)
         os.kill(reader.pid, signal.SIGSTOP)
         stopped = time.time()
         time.sleep(freeze)
         os.kill(reader.pid, signal.SIGCONT)
         resumed = time.time()
+        time.sleep(AFTER)
+        writer.terminate()
         sent = _lines(writer.communicate(timeout=60)[0])
-        got = _lines(reader.communicate(timeout=60)[0])
+        time.sleep(1.0)
+        reader.terminate()
+        reader.wait(timeout=30)
+        taker.join(timeout=10)
+        got = _lines("".join(lines))
     finally:
         for process in (reader, writer):
             if process.poll() is None:
                 os.kill(process.pid, signal.SIGCONT)
                 process.kill()
                 process.wait(timeout=10)
-    late = [got[key] - max(at, resumed) for key, at in sent.items()
-            if at >= stopped and key in got]
-    missing = [key for key, at in sent.items() if at >= stopped and key not in got]
+    judged = {key: at for key, at in sent.items() if stopped <= at <= resumed + AFTER - 1.0}
+    missing = [key for key in judged if key not in got]
     if missing:
         raise RuntimeError(f"never delivered: {missing[:5]}")
-    return max(late)
+    return max(got[key] - max(at, resumed) for key, at in judged.items())
 
 
 def main() -> int:
@@ -121,8 +145,11 @@ def main() -> int:
     parser.add_argument("--role", choices=("reader", "writer"), help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.role:
-        (_reader if args.role == "reader" else _writer)(args.seconds)
+    if args.role == "reader":
+        _reader()
+        return 0
+    if args.role == "writer":
+        _writer(args.seconds)
         return 0
 
     from sample_consensus.launch import RunOptions, child_environment, reserve_domain_id
