@@ -8,6 +8,7 @@ import rclpy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+from foreign_agent import ForeignAgent
 from sample_consensus import protocol
 from sample_consensus.agent import host_agents
 from sample_consensus.config import from_mapping
@@ -92,6 +93,28 @@ def test_a_team_of_hosts_of_one_three_and_six_agents_equals_the_simulator():
     np.testing.assert_allclose(got["position"], expected.position, rtol=0, atol=1e-13)
     np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=0, atol=1e-13)
     np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
+
+
+def test_a_foreign_agent_written_from_the_readme_joins_the_team_and_changes_no_bit():
+    """
+    Run agent 4 as ``foreign_agent.py``: equal, bit for bit, to our agent 4 alone in a process.
+
+    The foreign agent is plain rclpy, nothing of this package, beside hosts of one, three and
+    five agents. So the README says enough to write an agent: its handshake, names, initial
+    state, step and arithmetic (summing u_i in another order fails this test by 9e-16).
+    """
+    config = from_mapping(dict(agents=10, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=12.0,
+                               switch_every=3, steps=60, seed=5))
+    groups = [[0], [1, 2, 3], range(5, 10)]
+    mixed = run_in_process(config, timeout=90, groups=groups,
+                           guests=lambda context: [ForeignAgent(4, context=context)])
+    ours = run_in_process(config, timeout=90, groups=[*groups, [4]])
+    for supervisor in (mixed, ours):
+        assert supervisor.report["outcome"] == "finished", supervisor.report["reason"]
+        assert supervisor.report["samples"] == config.steps + 1
+    for key in ("position", "velocity"):
+        np.testing.assert_array_equal(mixed.trajectories()[key], ours.trajectories()[key])
+    assert mixed.report["lost_agents"] == [] and mixed.report["events"] == []
 
 
 def test_topology_switching_at_every_sample_is_applied_at_that_sample():
