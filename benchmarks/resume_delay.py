@@ -28,60 +28,61 @@ READY_TIMEOUT = 60.0      # s for the reader to take a first message (matched)
 AFTER = 6.0               # s the writer goes on after the resume
 
 
+def _until_sigterm() -> threading.Event:
+    """Init rclpy without its signal handlers: SIGTERM only ends the role's loop."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    return stop
+
+
 def _reader() -> None:
     """Print every message taken, with its arrival time, until SIGTERM."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import UInt64
 
     from sample_consensus.protocol import STREAM_QOS
 
-    rclpy.init()
+    stop = _until_sigterm()
     node = rclpy.create_node("resume_delay_reader")
     for topic in ("low", "beat"):
         node.create_subscription(
             UInt64, f"/resume_delay/{topic}",
             lambda msg, topic=topic: print(json.dumps([topic, msg.data, time.time()]), flush=True),
             STREAM_QOS)
-    try:
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    while not stop.is_set():
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def _writer(seconds: float) -> None:
     """Send on both topics for ``seconds`` (or until SIGTERM), printing what was sent when."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import UInt64
 
     from sample_consensus.lockstep import HEARTBEAT_PERIOD
     from sample_consensus.protocol import STREAM_QOS
 
-    rclpy.init()
+    stop = _until_sigterm()
     node = rclpy.create_node("resume_delay_writer")
     writers = {topic: node.create_publisher(UInt64, f"/resume_delay/{topic}", STREAM_QOS)
                for topic in ("low", "beat")}
     periods = {"low": LOW_PERIOD, "beat": HEARTBEAT_PERIOD}
     sent = {"low": 0, "beat": 0}
     start = time.time()
-    try:
-        while time.time() < start + seconds and rclpy.ok():
-            for topic, writer in writers.items():
-                if time.time() - start >= sent[topic] * periods[topic]:
-                    writer.publish(UInt64(data=sent[topic]))
-                    print(json.dumps([topic, sent[topic], time.time()]), flush=True)
-                    sent[topic] += 1
-            rclpy.spin_once(node, timeout_sec=0.005)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    while time.time() < start + seconds and not stop.is_set():
+        for topic, writer in writers.items():
+            if time.time() - start >= sent[topic] * periods[topic]:
+                writer.publish(UInt64(data=sent[topic]))
+                print(json.dumps([topic, sent[topic], time.time()]), flush=True)
+                sent[topic] += 1
+        rclpy.spin_once(node, timeout_sec=0.005)
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def _lines(text: str) -> dict:
