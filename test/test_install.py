@@ -93,3 +93,25 @@ def test_colcon_build_installs_scripts_and_config(tmp_path):
         timeout=120,
     )
     assert run.returncode == 0, run.stderr
+
+
+def test_env_sh_holds_the_shells_domain_as_runs_hold_theirs():
+    """
+    A shell that sources tools/env.sh reserves its domain id: no run or session takes it.
+
+    With a random id alone, runs started from such a shell once shared a test session's domain
+    and broke two of its tests. The child tries the id's lock as reserve_domain_id does.
+    """
+    probe = ("import fcntl, os; from sample_consensus.launch import DOMAIN_LOCKS\n"
+             "lock = open(DOMAIN_LOCKS / (os.environ['ROS_DOMAIN_ID'] + '.lock'), 'w')\n"
+             "try:\n"
+             "    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)\n"
+             "    print('free')\n"
+             "except OSError:\n"
+             "    print('held')")
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    result = subprocess.run(
+        ["bash", "-c", f"source {REPO / 'tools/env.sh'} && {sys.executable} -c \"{probe}\""],
+        capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["held"]
