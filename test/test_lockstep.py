@@ -432,9 +432,9 @@ def test_streams_held_back_after_the_supervisors_stall_lose_nobody(recovery, mon
     """
     The loop failure: frozen 2.5 s, the supervisor lost two healthy agents after it resumed.
 
-    Fast DDS held some writers' streams to the resumed reader back for up to 2.2 s
+    Fast DDS held some writers' streams to the resumed reader back for up to 3.04 s
     (benchmarks/resume_delay.py): here everything hosts 0 and 3 send the supervisor stays queued
-    until 2.2 s after it resumes. The recovery after a long stall covers that; without it (the
+    until 3.0 s after it resumes. The recovery after a long stall covers that; without it (the
     bug, kept to show that the schedule reproduces it) both are lost.
     """
     if not recovery:
@@ -444,7 +444,7 @@ def test_streams_held_back_after_the_supervisors_stall_lose_nobody(recovery, mon
     net = network(config, policy="drop", supervisor_timeout=5.0)
 
     def hold_back(n):
-        n.held.update({(host, SUPERVISOR): n.now + 2.2 for host in (0, 3)})
+        n.held.update({(host, SUPERVISOR): n.now + 3.0 for host in (0, 3)})
 
     record = net.run(seeded(2), faults=[*freeze(SUPERVISOR, 1.0, 2.5, first_tick=True),
                                         (3.5, hold_back)])

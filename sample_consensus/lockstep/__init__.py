@@ -45,12 +45,13 @@ RUN_STATUS_PERIOD = 0.5
 #: queued, so that time is nobody's silence.
 MAX_AWAKE_GAP = 0.25
 #: A judge's stall longer than LONG_STALL is followed by RESUME_RECOVERY s that do not count as
-#: awake either: Fast DDS then holds some reliable streams to the resumed reader back for up to
-#: about 2.2 s before it delivers what was sent meanwhile, over shared memory and UDP alike
-#: (none after a 1 s freeze; benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two
-#: healthy agents that way, their states and heartbeats arriving 2 s after it resumed.
+#: awake either: Fast DDS then holds some reliable streams to the resumed reader back before it
+#: delivers what was sent meanwhile, over shared memory and UDP alike: up to 3.04 s in 48
+#: trials, about its writers' 3 s heartbeat period, and never after a 1 s freeze
+#: (benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two healthy agents that way,
+#: their states and heartbeats arriving 2 s after it resumed.
 LONG_STALL = 1.0
-RESUME_RECOVERY = 3.0
+RESUME_RECOVERY = 3.5
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
 LOSS_POLICIES = ("abort", "drop")
 
