@@ -20,6 +20,11 @@ from .errors import InputError
 
 _HEADER = 4
 _LITTLE, _BIG = b"\x00\x01", b"\x00\x00"
+#: The joint names of the messages last read, as their bytes and decoded, by (frame, count,
+#: offset): a process's names are the same every sample (a host of 10 agents sends 20), so they
+#: are compared as bytes instead of decoded string by string. Bounded against senders that vary.
+_NAMES_SEEN: dict[tuple, tuple[bytes, tuple]] = {}
+MAX_NAMES_SEEN = 256
 
 
 class JointStateFields(NamedTuple):
@@ -70,10 +75,18 @@ def decode_joint_state(data: bytes) -> JointStateFields:
         offset += 4
         if count > end:
             raise InputError("state: a sequence longer than the message")
-        names = []
-        for _ in range(count):
-            name, offset = read_string(offset)
-            names.append(name)
+        key = (frame_id, count, offset)
+        seen = _NAMES_SEEN.get(key)
+        if seen is not None and data.startswith(seen[0], offset):
+            names, offset = list(seen[1]), offset + len(seen[0])
+        else:
+            start, names = offset, []
+            for _ in range(count):
+                name, offset = read_string(offset)
+                names.append(name)
+            if len(_NAMES_SEEN) >= MAX_NAMES_SEEN:
+                _NAMES_SEEN.clear()
+            _NAMES_SEEN[key] = (data[start:offset], tuple(names))
         arrays = []
         for _ in range(3):  # position, velocity, effort
             offset += -(offset - _HEADER) % 4

@@ -18,6 +18,7 @@ The agents, the supervisor, the inspector and the bag analysis all read states t
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -119,15 +120,28 @@ def agent_parts(frame: str, names, position, velocity, effort, agents: int,
         if len(values) not in (0, count):
             raise InputError(f"state from {frame[:40]}: {len(values)} values of {name} for "
                              f"{count} joints")
-    parts, seen = [], set()
-    for start in range(0, count, len(joints)):
+    parts = []
+    for index, block in _owners(frame[:40], tuple(names), agents, layout):
+        parts.append((index, list(position[block]), list(velocity[block]), list(effort[block])))
+    return parts
+
+
+@functools.lru_cache(maxsize=256)
+def _owners(frame: str, names: tuple, agents: int, layout: StateLayout) -> tuple:
+    """
+    Return ((agent index, slice of its joints), ...) of a batch's names, or InputError.
+
+    A process sends the same names every sample: checked once, then looked up.
+    """
+    joints = layout.joint_names()
+    owners, seen = [], set()
+    for start in range(0, len(names), len(joints)):
         owner = names[start].split("/", 1)[0]
         index = agent_index(owner, agents)
         if index is None or index in seen or list(
                 names[start:start + len(joints)]) != layout.joint_names_of(owner):
-            raise InputError(f"state from {frame[:40]}: joints {names[start][:40]!r}... are not "
+            raise InputError(f"state from {frame}: joints {names[start][:40]!r}... are not "
                              f"{joints} of one agent of a team of {agents}, once")
         seen.add(index)
-        block = slice(start, start + len(joints))
-        parts.append((index, list(position[block]), list(velocity[block]), list(effort[block])))
-    return parts
+        owners.append((index, slice(start, start + len(joints))))
+    return tuple(owners)

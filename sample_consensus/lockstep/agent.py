@@ -48,13 +48,19 @@ class InstantStates:
     def __init__(self, agents: int, size: int):
         self.values = np.zeros((agents, size))
         self.have = np.zeros(agents, dtype=bool)
+        self.count = 0
 
     def get(self, index: int) -> list | None:
         return self.values[index].tolist() if self.have[index] else None
 
     def put(self, index: int, values) -> None:
         self.values[index] = values
+        self.count += not self.have[index]
         self.have[index] = True
+
+    def holds(self, indices: np.ndarray) -> bool:
+        """Whether the states of all ``indices`` are in (counted first: most often short)."""
+        return self.count >= indices.size and bool(self.have[indices].all())
 
 
 class StateBuffer(dict):
@@ -382,13 +388,14 @@ class AgentMachine:
             if topology_id not in self.rows:
                 return actions + self._leave_if_dropped_later()   # its topology is on its way
             row, neighbours = self.rows[topology_id]
-            if not row.any():
+            if not neighbours.size:   # the row names nobody, itself neither: no edge left
                 return actions + self._leave(k)
             # our own state is in since the sample started
             states = self.neighbour_states[stamp_ns]
-            missing = neighbours[~states.have[neighbours]]
-            if missing.size:
-                if not self._route_around(missing.tolist()):
+            if not states.holds(neighbours):
+                if not self.pending_samples:
+                    return actions   # only a later sample can route around or say we left
+                if not self._route_around(neighbours[~states.have[neighbours]].tolist()):
                     return actions + self._leave_if_dropped_later()
                 continue
             # the agents the row does not name add exact zeros: as if their states were zero
