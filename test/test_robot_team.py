@@ -219,33 +219,57 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     assert timing["delay_within_certificate"] is False
 
 
-def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator():
+class NoiseSpy:
+    """A plant's noise generator that remembers every draw (the bound needs the largest)."""
+
+    def __init__(self, rng):
+        self.rng, self.drawn = rng, [0.0]
+
+    def normal(self, *args):
+        values = self.rng.normal(*args)
+        self.drawn.append(float(np.abs(values).max()))
+        return values
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.002], ids=["exact odometry", "noisy odometry"])
+def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator(noise):
     """
     The robots' samples against ``simulate`` on the same schedule, within a bound stated here.
 
-    e_k = x_k (robots, sampled) - x_k (simulator) obeys e_(k+1) = S_k e_k + w_k, with S_k the
-    sampled law of the schedule and w_k what the robots did other than the model:
-      w_v = |u| |H - h| + int |a - u| dt + eta_v(k+1) + eta_v(k),
-      w_p = (|v| + eta_v(k)) |H - h| + |u| |H^2 - h^2| / 2 + int |a - u| (s_(k+1) - t) dt
-            + eta_p(k+1) + eta_p(k) + h eta_v(k),
-    per agent and axis: H = s_(k+1) - s_k the interval its robot really had (paced sampling
-    jitter), a the accelerations its plant integrated at 200 Hz (the command delay: u_(k-1)
-    until the first step after u_k arrived), eta the sample's error from the robot's latency
-    (as in the test above; no odometry noise here). The disagreement part contracts: its V
-    (T^-1 per agent) grows by at most rho_k = max over L_k's nonzero eigenvalues of
-    sigma_max(T^-1 S(h_k, lambda) T), with Phi and Gamma written out here, plus ||T^-1|| ||w||;
-    the mean part (1^T L = 0) only accumulates. So |e| <= mean bound + ||T|| V bound, + 1e-9.
+    e_k = x_k (robots, sampled) - x_k (simulator) obeys e_(k+1) = S_k e_k + w_k exactly, with
+    S_k the sampled law of the schedule (Phi, Gamma and L_k written out here) and w_k what the
+    robots did other than the model, per agent and axis:
+      |w_v| <= |u| |H - h| + int |a - u| dt + eta_v(k+1) + eta_v(k),
+      |w_p| <= (|v| + eta_v(k)) |H - h| + |u| |H^2 - h^2| / 2 + int |a - u| (s_(k+1) - t) dt
+               + eta_p(k+1) + eta_p(k) + h eta_v(k),
+    H = s_(k+1) - s_k the interval its robot really had (paced sampling jitter), a the
+    accelerations its plant integrated at 200 Hz (the command delay: u_(k-1) until the first
+    step after u_k arrived), eta the sample's error from the robot's latency (as in the test
+    above) and from the odometry's noise n (the largest draw of the plants' in the run): + n
+    (velocity), + n (1 + 0.5 s) (position: the velocity's noise advanced over at most the state
+    timeout). So |e_(k+1)| <= |S_k...S_0 e_0| + sum_j |S_k...S_(j+1)| |w_j|, + 1e-9. Leaving the
+    noise out of eta fails the noisy variant.
     """
     config = team_config()
-    paths = []
-    supervisor, _, _ = run_team(config, watch_plants=lambda plants: paths.extend(
-        path_of(plant) for plant in plants))
+    paths, spies = [], []
+
+    def watch(plants):
+        paths.extend(path_of(plant) for plant in plants)
+        for plant in plants:
+            plant.rng = NoiseSpy(plant.rng)
+            spies.append(plant.rng)
+
+    supervisor, _, _ = run_team(config, watch_plants=watch, plant=[
+        Parameter("position_noise", value=noise), Parameter("velocity_noise", value=noise)])
     assert supervisor.report["outcome"] == "finished", supervisor.report["reason"]
+    largest_noise = max(max(spy.drawn) for spy in spies)
+    assert (largest_noise > 0) == (noise > 0)
     got = supervisor.trajectories()
     p, v = got["position"][0], got["velocity"][0]
     gain, transform = controller(config.region)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     error = np.stack([p - expected.position[0], v - expected.velocity[0]], axis=-1)
+    tightness = []
 
     schedule = draw_schedule(config)
     laplacians = [laplacian(schedule.weights[schedule.topology_index[k]])
@@ -253,24 +277,26 @@ def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator():
     inputs = np.array([-(laplacians[k] @ (gain[0] * p[k] + gain[1] * v[k]))
                        for k in range(config.steps)])
     timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
-    t_inv = np.linalg.inv(transform)
-    agents = range(config.agents)
+    n, agents = config.agents, range(config.agents)
 
     def latency_error(i, k):
-        """(eta_v, eta_p) of robot i's sample k, from its path (the test above's bound)."""
+        """(eta_v, eta_p) of robot i's sample k: its path's (the test above's bound), noise."""
         commanded = [(timing[i, j][1], inputs[j, i]) for j in range(k)]
-        return mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9), timing[i, k][0])
+        velocity, position = mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9),
+                                      timing[i, k][0])
+        return velocity + largest_noise, position + largest_noise * (1 + 0.5)
 
-    mean_bound = np.abs(error[0].mean(axis=0))          # (dimensions, 2): position, velocity
-    v_bound = np.sqrt(sum(np.sum((t_inv @ (error[0, i] - error[0].mean(axis=0)).T) ** 2)
-                          for i in agents))
+    def stacked(x):
+        """(N, dimensions, 2) -> (2N, dimensions): the positions, then the velocities."""
+        return np.concatenate([x[:, :, 0], x[:, :, 1]])
+
     eta = [latency_error(i, 0) for i in agents]
+    products, disturbances = [np.eye(2 * n)], []   # products[j] = S_k ... S_j; I for w_k
     for k in range(config.steps):
-        h = schedule.h_ns[k] * 1e-9
-        phi, gamma = np.array([[1.0, h], [0.0, 1.0]]), np.array([h * h / 2, h])
-        rho = max(np.linalg.norm(t_inv @ (phi - lam * np.outer(gamma, gain)) @ transform, 2)
-                  for lam in np.linalg.eigvalsh(laplacians[k])[1:])
-        assert rho < 1
+        h, lap = schedule.h_ns[k] * 1e-9, laplacians[k]
+        sampled_law = np.block([
+            [np.eye(n) - (h * h / 2) * gain[0] * lap, h * np.eye(n) - (h * h / 2) * gain[1] * lap],
+            [-h * gain[0] * lap, np.eye(n) - h * gain[1] * lap]])
         eta_next = [latency_error(i, k + 1) for i in agents]
         w = np.zeros((config.agents, config.dimensions, 2))
         for i in agents:
@@ -283,13 +309,14 @@ def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator():
             w[i, :, 0] = ((np.abs(v[k, i]) + now_v) * jitter + u * abs(interval ** 2 - h ** 2) / 2
                           + off_p + next_p + now_p + h * now_v)
         eta = eta_next
-        mean_bound = np.stack([mean_bound[:, 0] + h * mean_bound[:, 1] + w[..., 0].mean(axis=0),
-                               mean_bound[:, 1] + w[..., 1].mean(axis=0)], axis=-1)
-        v_bound = rho * v_bound + np.linalg.norm(t_inv, 2) * np.linalg.norm(w)
-        bound = mean_bound[None] + np.linalg.norm(transform, 2) * v_bound
-        assert np.all(np.abs(error[k + 1]) <= bound + 1e-9), (k + 1, error[k + 1], bound)
+        disturbances.append(stacked(w))
+        products = [sampled_law @ m for m in products] + [np.eye(2 * n)]
+        bound = np.abs(products[0] @ stacked(error[0])) + sum(
+            np.abs(products[j + 1]) @ disturbances[j] for j in range(k + 1))
+        assert np.all(np.abs(stacked(error[k + 1])) <= bound + 1e-9), (k + 1, error[k + 1], bound)
+        tightness.append(np.abs(stacked(error[k + 1])).max() / bound.max())
     assert np.abs(error).max() > 1e-6          # the robots are no exact model: the bound is used
-    assert np.abs(error).max() < 0.1           # and it stays useful: under 0.1 m and m/s
+    assert max(tightness) > 0.05               # and it is no empty one: within 20x somewhere
 
 
 def test_a_unicycle_team_reaches_rendezvous_with_its_hand_points():
