@@ -461,16 +461,16 @@ def test_the_awake_clock_skips_a_stall_and_the_recovery_after_a_long_one():
     for t in ticks:
         clock.tick(t)
     assert clock.awake == pytest.approx(1.0)
-    clock.tick(1.8)                         # a short stall (0.8 s): counts 0.25, no recovery
+    clock.tick(2.4)                         # a short stall (1.4 s): counts 0.25, no recovery
     assert clock.awake == pytest.approx(1.25)
-    clock.tick(1.82)
+    clock.tick(2.42)
     assert clock.awake == pytest.approx(1.27)
-    clock.tick(4.32)                        # a long stall (2.5 s): 0.25, then 3 s not awake
+    clock.tick(4.92)                        # a long stall (2.5 s): 0.25, then 3 s not awake
     assert clock.awake == pytest.approx(1.52)
-    for t in [4.32 + 0.02 * i for i in range(1, 150)]:
+    for t in [4.92 + 0.02 * i for i in range(1, 150)]:
         clock.tick(t)
     assert clock.awake == pytest.approx(1.52)
-    clock.tick(7.42)                        # 0.1 s past the recovery
+    clock.tick(8.02)                        # 0.1 s past the recovery
     assert clock.awake == pytest.approx(1.62)
 
 
@@ -478,7 +478,7 @@ def test_a_judge_starved_into_long_stall_after_long_stall_still_advances():
     """Each long stall re-arms the recovery, and still counts its longest gap: no hang."""
     clock = AwakeClock(0.0, max_gap=0.25, recovery=3.0)
     for i in range(1, 41):
-        clock.tick(1.2 * i)
+        clock.tick(1.6 * i)
     assert clock.awake == pytest.approx(40 * 0.25)
 
 

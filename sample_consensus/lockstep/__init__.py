@@ -46,11 +46,13 @@ RUN_STATUS_PERIOD = 0.5
 MAX_AWAKE_GAP = 0.25
 #: A judge's stall longer than LONG_STALL is followed by RESUME_RECOVERY s that do not count as
 #: awake either: Fast DDS then holds some reliable streams to the resumed reader back before it
-#: delivers what was sent meanwhile, over shared memory and UDP alike: up to 3.04 s in 48
-#: trials, about its writers' 3 s heartbeat period, and never after a 1 s freeze
-#: (benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two healthy agents that way,
-#: their states and heartbeats arriving 2 s after it resumed.
-LONG_STALL = 1.0
+#: delivers what was sent meanwhile, over shared memory and UDP alike: up to 3.04 s after
+#: freezes of 2 to 5 s, about its writers' 3 s heartbeat period, at most 0.49 s after 1.5 s and
+#: never after 1 s (benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two healthy
+#: agents that way. LONG_STALL stays above the ~1 s that every writer stalls when a reader's
+#: process is SIGKILLed (the port health check): with 1 s, that stall made the agents of a
+#: killed supervisor wait 3.5 s longer before they stopped.
+LONG_STALL = 1.5
 RESUME_RECOVERY = 3.5
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
 LOSS_POLICIES = ("abort", "drop")
