@@ -338,11 +338,7 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
 
 def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing(tmp_path):
     """
-    SIGSTOP agent 3 for 8 s in drop mode: it is dropped, the rest finish, exit 0.
-
-    8 s: the timeout (2 s) with room for one long stall of the supervisor itself, after which
-    it judges nobody for RESUME_RECOVERY (3.5 s). Frozen 4 s, a loop pass beside a CPU-bound
-    test session once lost nobody: the run finished with agent 3 still in.
+    SIGSTOP agent 3 for 4 s in drop mode: it is dropped, the rest finish, exit 0.
 
     On resume it has left the team: it must end quietly (before, it reported "supervisor
     silent" at ERROR, which aborted the run it was no longer part of). It learns that it was
@@ -355,7 +351,7 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     try:
         _wait_until_running(out)
         frozen = _pid_of("--ids 3 ", tmp_path)
-        _freeze(frozen, 8.0)
+        _freeze(frozen, 4.0)
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
