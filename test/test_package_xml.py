@@ -22,7 +22,8 @@ ROSDEP_KEYS = {
 #: Test tools that are run rather than imported: the netns tests' `ip`, the colcon build test,
 #: and pytest-timeout (setup.cfg's timeout).
 TEST_TOOLS = {"iproute2", "python3-colcon-common-extensions", "python3-pytest-timeout"}
-LOCAL = {"sample_consensus", "conftest", "lockstep_harness", "processes", "test_flake8"}
+LOCAL = {"sample_consensus", "conftest", "lockstep_harness", "processes", "test_flake8",
+         "foreign_agent"}
 
 
 def imported(paths) -> set[str]:
