@@ -1,15 +1,17 @@
 """
-How long Fast DDS holds reliable streams back after their reader resumes from a stall.
+How long Fast DDS holds reliable streams back after their reader (or writer) resumes from a stall.
 
-    python benchmarks/resume_delay.py [--trials 4] [--freezes 1.0,2.5,5.0]
+    python benchmarks/resume_delay.py [--trials 4] [--freezes 1.0,2.5,5.0] \
+        [--frozen writer]
 
 One writer process, one reader process, on the system's stream QoS and Fast DDS profiles (shared
 memory and UDP): the writer sends a message a second on one topic and one every
 HEARTBEAT_PERIOD on another, as an agent process sends its state and its heartbeat; the reader
-is SIGSTOPped for the freeze, then resumed. "held back" is, for every message sent while it
-was frozen or after, how long after it could have arrived it did (arrival minus the later of its
-sending and the resume); each row prints the worst of each trial. A judge that counts this time
-as silence loses healthy agents: it is what lockstep.RESUME_RECOVERY must cover.
+is SIGSTOPped for the freeze, then resumed (``--frozen writer``: the writer, as when the
+supervisor stalls and its agents wait for its next message). "held back" is, for every message
+sent while it was frozen or after, how long after it could have arrived it did (arrival minus
+the later of its sending and the resume); each row prints the worst of each trial. A judge that
+counts this time as silence loses healthy agents: it is what lockstep.RESUME_RECOVERY must cover.
 """
 
 from __future__ import annotations
@@ -95,8 +97,8 @@ def _lines(text: str) -> dict:
     return seen
 
 
-def trial(env: dict, freeze: float) -> float:
-    """Freeze the reader ``freeze`` s; return the longest a message was held back past resume."""
+def trial(env: dict, freeze: float, frozen: str = "reader") -> float:
+    """Freeze one role ``freeze`` s; return the longest a message was held back past resume."""
     me = [sys.executable, os.path.abspath(__file__)]
     reader = subprocess.Popen([*me, "--role", "reader"], env=env, stdout=subprocess.PIPE,
                               text=True, start_new_session=True)
@@ -113,10 +115,11 @@ def trial(env: dict, freeze: float) -> float:
         if not lines:
             raise RuntimeError(f"the reader took nothing in {READY_TIMEOUT} s")
         time.sleep(1.0)
-        os.kill(reader.pid, signal.SIGSTOP)
+        victim = reader if frozen == "reader" else writer
+        os.kill(victim.pid, signal.SIGSTOP)
         stopped = time.time()
         time.sleep(freeze)
-        os.kill(reader.pid, signal.SIGCONT)
+        os.kill(victim.pid, signal.SIGCONT)
         resumed = time.time()
         time.sleep(AFTER)
         writer.terminate()
@@ -143,6 +146,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--trials", type=int, default=4)
     parser.add_argument("--freezes", default="1.0,2.5,5.0")
+    parser.add_argument("--frozen", choices=("reader", "writer"), default="reader")
     parser.add_argument("--role", choices=("reader", "writer"), help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -158,12 +162,13 @@ def main() -> int:
 
     domain_id, lock = reserve_domain_id()
     try:
+        print(f"{args.frozen} frozen")
         print(f"{'transport':>10} {'freeze s':>9}  worst held back per trial, s")
         worst = 0.0
         for transport in ("default", "udp"):
             env = child_environment(RunOptions(out=None, transport=transport), domain_id)
             for freeze in [float(f) for f in args.freezes.split(",")]:
-                held = [trial(env, freeze) for _ in range(args.trials)]
+                held = [trial(env, freeze, args.frozen) for _ in range(args.trials)]
                 worst = max(worst, *held)
                 print(f"{transport:>10} {freeze:9.1f}  " + "  ".join(f"{h:6.3f}" for h in held),
                       flush=True)

@@ -33,6 +33,11 @@ from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START
                        SUPERVISOR_TIMEOUT)
 
 
+#: A line in which a child says why it ended ("agent: agent_5: supervisor silent ..."), or the
+#: last line of a traceback ("ValueError: ..."); not a ROS log line nor a stack frame.
+_SAID = re.compile(r"^[A-Za-z_][\w.-]*: ")
+
+
 @dataclass
 class Child:
     name: str
@@ -42,10 +47,17 @@ class Child:
     robot: bool = False   # simulated robots: they run until ended, after their agents
 
     def tail(self, lines: int = 5) -> str:
+        """
+        Return what the child said of its end: its own "prog: why" lines, then its last lines.
+
+        A stack dump after the reason (a shutdown that hung) would otherwise push the reason out.
+        """
         try:
-            return "\n".join(self.log.read_text(errors="replace").strip().splitlines()[-lines:])
+            text = self.log.read_text(errors="replace").strip().splitlines()
         except OSError:
             return ""
+        said = [line for line in text if _SAID.match(line)][:3]
+        return "\n".join(said + [line for line in text[-lines:] if line not in said])
 
 
 @dataclass

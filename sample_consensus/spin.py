@@ -150,7 +150,7 @@ def node_main(prog: str, argv, build) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         status[0] = 130
     finally:
-        watchdog = ShutdownWatchdog(prog, status)
+        watchdog = ShutdownWatchdog(prog, status[0])
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -173,10 +173,11 @@ class ShutdownWatchdog:
     A signal cannot end it then (the handlers only set a flag, and a native call does not return
     to run them): without this the launcher had to SIGKILL it, and its log said nothing. A native
     call that hangs holding the GIL stops the Python timer too; faulthandler's own thread, which
-    needs no GIL, then dumps the stacks and ends the process (status 1) a little later.
+    needs no GIL, then dumps the stacks, and a POSIX timer's libc thread ends the process with its
+    status a little later (faulthandler's own exit would say 1: a finished run reported failed).
     """
 
-    def __init__(self, prog: str, status: list):
+    def __init__(self, prog: str, status: int):
         import faulthandler
         import threading
 
@@ -184,7 +185,9 @@ class ShutdownWatchdog:
         self.timer = threading.Timer(SHUTDOWN_TIMEOUT, self.hung)
         self.timer.daemon = True
         self.timer.start()
-        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE, exit=True)
+        self.native_exit = NativeExit(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE + DUMP_TIME, status)
+        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE,
+                                          exit=not self.native_exit.armed)
 
     def hung(self) -> None:
         import faulthandler
@@ -193,14 +196,55 @@ class ShutdownWatchdog:
         print(f"{self.prog}: shutdown did not end within {SHUTDOWN_TIMEOUT:.0f} s; ending without "
               "it. Where it hung:", file=sys.stderr, flush=True)
         faulthandler.dump_traceback(all_threads=True)
-        os._exit(self.status[0])
+        os._exit(self.status)
 
     def cancel(self) -> None:
         import faulthandler
 
         self.timer.cancel()
         faulthandler.cancel_dump_traceback_later()
+        self.native_exit.cancel()
 
 
-#: s after SHUTDOWN_TIMEOUT before faulthandler ends a process whose Python timer cannot run.
+#: s after SHUTDOWN_TIMEOUT before faulthandler dumps the stacks of a process whose Python timer
+#: cannot run; s after that before the process ends.
 GIL_HELD_GRACE = 2.0
+DUMP_TIME = 0.5
+
+
+class NativeExit:
+    """
+    ``_exit(status)`` after ``seconds``, called by libc on a thread of its own (SIGEV_THREAD).
+
+    Nothing of it needs the GIL, so it ends a process whose main thread hangs in a native call
+    that holds it. Linux x86_64 (glibc): the layout of struct sigevent and the passing of the
+    sigval union in a register, as _exit's int argument, are those of that ABI.
+    """
+
+    def __init__(self, seconds: float, status: int):
+        import ctypes
+
+        class SigEvent(ctypes.Structure):
+            _fields_ = [("value", ctypes.c_void_p), ("signo", ctypes.c_int),
+                        ("notify", ctypes.c_int), ("function", ctypes.c_void_p),
+                        ("attribute", ctypes.c_void_p), ("padding", ctypes.c_int * 8)]
+
+        class TimerSpec(ctypes.Structure):
+            _fields_ = [("interval", ctypes.c_long * 2), ("value", ctypes.c_long * 2)]
+
+        sigev_thread, clock_monotonic = 2, 1
+        self.libc = ctypes.CDLL(None)
+        self.timer = ctypes.c_void_p()
+        event = SigEvent(value=status, notify=sigev_thread,
+                         function=ctypes.cast(self.libc._exit, ctypes.c_void_p).value)
+        self.armed = self.libc.timer_create(clock_monotonic, ctypes.byref(event),
+                                            ctypes.byref(self.timer)) == 0
+        if self.armed:
+            whole = int(seconds)
+            spec = TimerSpec(value=(whole, int((seconds - whole) * 1e9)))
+            self.armed = self.libc.timer_settime(self.timer, 0, ctypes.byref(spec), None) == 0
+
+    def cancel(self) -> None:
+        if self.armed:
+            self.libc.timer_delete(self.timer)
+            self.armed = False

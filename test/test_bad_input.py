@@ -172,13 +172,14 @@ def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_
 
 @pytest.mark.parametrize("hang, code, said", [
     ("time.sleep(600)", 3, "agent: shutdown did not end within 5 s"),
-    # a native call that keeps the GIL (ctypes.PyDLL does not release it): no Python thread runs
-    ("ctypes.PyDLL(None).sleep(600)", 1, "Timeout (0:00:07)!"),
+    # a native call that keeps the GIL (ctypes.PyDLL does not release it): no Python thread runs.
+    # Seen in CI: a finished agent's Fast DDS teardown hung so, and its exit 1 failed the run.
+    ("ctypes.PyDLL(None).sleep(600)", 3, "Timeout (0:00:07)!"),
 ])
 def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack(hang, code, said):
     script = ("import ctypes, time\n"
               "from sample_consensus.spin import ShutdownWatchdog\n"
-              "ShutdownWatchdog('agent', [3])\n"
+              "ShutdownWatchdog('agent', 3)\n"
               "def destroying_the_nodes():\n"
               f"    {hang}\n"
               "destroying_the_nodes()\n")

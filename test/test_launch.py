@@ -14,7 +14,7 @@ import pytest
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
-from sample_consensus.launch import RunOptions, run, run_in_process
+from sample_consensus.launch import Child, RunOptions, run, run_in_process
 from processes import processes_mentioning
 from sample_consensus.simulate import simulate
 
@@ -61,6 +61,26 @@ def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_
     assert summary["agent_nodes"] == {
         f"agent_{i}": f"/robot_{i}/consensus_agent" for i in range(4)
     }
+
+
+def test_a_childs_failure_report_keeps_its_reason_ahead_of_a_stack_dump(tmp_path):
+    """
+    A child that says why it failed, then hangs and dumps its stacks: the report keeps the why.
+
+    Seen in CI: "agent_5 exited with 1" followed only by the last frames of a dump.
+    """
+    log = tmp_path / "agent_5.log"
+    script = ("import faulthandler, sys\n"
+              "print('agent: agent_5: supervisor silent for 3.0 s', file=sys.stderr)\n"
+              "def deep(n):\n"
+              "    return deep(n - 1) if n else faulthandler.dump_traceback()\n"
+              "deep(20)\n")
+    with open(log, "wb") as stream:
+        process = subprocess.run([sys.executable, "-c", script], stderr=stream, timeout=60)
+    child = Child("agent_5", process, log)
+    lines = child.tail().splitlines()
+    assert lines[0] == "agent: agent_5: supervisor silent for 3.0 s"
+    assert lines[-1] == log.read_text().strip().splitlines()[-1] and len(lines) == 6
 
 
 def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_process(tmp_path):
