@@ -163,6 +163,14 @@ def mismatch(path, commanded, start_ns, end_ns):
     return velocity, position
 
 
+def sampled_law_inputs(config, p, v):
+    """u_k = -L_k (k_p p_k + k_v v_k) of every sample k, from the sampled states p, v."""
+    gain, _ = controller(config.region)
+    schedule = draw_schedule(config)
+    return np.array([-(laplacian(schedule.weights[schedule.topology_index[k]])
+                       @ (gain[0] * p[k] + gain[1] * v[k])) for k in range(config.steps)])
+
+
 def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_robot_did():
     """
     Each robot is driven by the sampled law, and each sample is its robot's state then.
@@ -187,13 +195,9 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     assert report["final_disagreement"] < 0.5 * supervisor.machine.disagreement[0]
     assert report["lyapunov_decreased_every_sample"]
 
-    gain, _ = controller(config.region)
-    schedule = draw_schedule(config)
     timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
     assert len(timing) == config.agents * (config.steps + 1)
-    inputs = np.array([
-        -(laplacian(schedule.weights[schedule.topology_index[k]]) @ (
-            gain[0] * p[k] + gain[1] * v[k])) for k in range(config.steps)])
+    inputs = sampled_law_inputs(config, p, v)
     checked = 0
     for i in range(config.agents):
         commanded = [(timing[i, k][1], inputs[k, i]) for k in range(config.steps)]
@@ -274,8 +278,7 @@ def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator(noise)
     schedule = draw_schedule(config)
     laplacians = [laplacian(schedule.weights[schedule.topology_index[k]])
                   for k in range(config.steps)]
-    inputs = np.array([-(laplacians[k] @ (gain[0] * p[k] + gain[1] * v[k]))
-                       for k in range(config.steps)])
+    inputs = sampled_law_inputs(config, p, v)
     timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
     n, agents = config.agents, range(config.agents)
 
@@ -515,17 +518,13 @@ def test_with_a_certified_delay_bound_v_is_of_x_and_the_input_held_before():
     assert transform.shape == (3, 3)
     got = supervisor.trajectories()
     p, v = got["position"][0], got["velocity"][0]
-    gain, _ = controller(config.region)
-    schedule = draw_schedule(config)
-    held = np.zeros_like(p[0])
+    inputs = sampled_law_inputs(config, p, v)
     expected = []
     for k in range(config.steps + 1):
+        held = inputs[k - 1] if k else np.zeros_like(p[0])
         z = np.stack([p[k], v[k], held], axis=-1)
         e = (z - z.mean(axis=0)) @ np.linalg.inv(transform).T
         expected.append(np.sqrt((e * e).sum()))
-        if k < config.steps:
-            rows = laplacian(schedule.weights[schedule.topology_index[k]])
-            held = -(rows @ (gain[0] * p[k] + gain[1] * v[k]))
     np.testing.assert_allclose(got["lyapunov"][0], expected, rtol=1e-9)
     assert report["timing"]["certified_input_delay_s"] == 0.04
     assert report["timing"]["interval_s"]["min"] >= 0.2 - 0.01   # intervals drawn from [0.2, 0.4)
