@@ -3,6 +3,7 @@ Samples per second of the distributed system, next to the reference simulator on
 
     python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000]
                                            [--large-steps 200] [--only 5,10] [--namespaces]
+                                           [--transport shm]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, Example 2 (N = 100, ten agents per
@@ -29,6 +30,7 @@ from pathlib import Path
 from sample_consensus.config import load_config
 from sample_consensus.design import controller
 from sample_consensus.launch import RunOptions, run
+from sample_consensus.lockstep import TRANSPORTS
 from sample_consensus.simulate import simulate
 
 from message_ceiling import ceiling
@@ -57,7 +59,7 @@ def largest_agent_process_mb(marker: str, stop: threading.Event, found: dict) ->
                 continue   # gone meanwhile, or not ours
 
 
-def timed_run(config, per_process: int) -> tuple[dict, float, float, float]:
+def timed_run(config, per_process: int, transport: str) -> tuple[dict, float, float, float]:
     """
     Run the team once; return (summary, start, MB, off the simulator).
 
@@ -74,7 +76,7 @@ def timed_run(config, per_process: int) -> tuple[dict, float, float, float]:
         started = time.monotonic()
         try:
             summary = run(config, RunOptions(
-                out=Path(out), agents_per_process=per_process,
+                out=Path(out), agents_per_process=per_process, transport=transport,
                 progress=lambda record: first or first.append(time.monotonic()),
                 # a thousand nodes take longer to discover each other than the default allows
                 start_timeout=max(60.0, 0.5 * config.agents),
@@ -112,8 +114,8 @@ def across_namespaces(steps: int) -> None:
     """
     Run six agents over three routed network namespaces (UDP, static peers).
 
-    Against the same six on one host, UDP and then the default transports. Needs root; skipped with
-    the reason if not.
+    Against the same six on one host, UDP and then shared memory (transport shm). Needs root;
+    skipped with the reason if not.
     """
     import os
     import subprocess
@@ -170,7 +172,7 @@ def across_namespaces(steps: int) -> None:
         spread = json.loads(Path(f"{out}/host0/summary.json").read_text())["samples_per_second"]
     config = load_config(EXAMPLE_2, agents=6, steps=steps)
     rates = {}
-    for transport in ("udp", "default"):
+    for transport in ("udp", "shm"):
         with tempfile.TemporaryDirectory() as out:
             rates[transport] = run(config, RunOptions(out=Path(out), transport=transport))[
                 "samples_per_second"
@@ -178,7 +180,7 @@ def across_namespaces(steps: int) -> None:
     print(
         f"6 agents over 3 namespaces (UDP): {spread:.1f} samples/s; on one host: "
         f"{rates['udp']:.1f} (UDP), "
-        f"{rates['default']:.1f} (shared memory); spread / one host (UDP): "
+        f"{rates['shm']:.1f} (shared memory); spread / one host (UDP): "
         f"{spread / rates['udp']:.2f}"
     )
 
@@ -194,6 +196,8 @@ def main():
         action="store_true",
         help="also time 6 agents over 3 network namespaces (root)",
     )
+    parser.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
+                        help="of the runs and the ceilings (run --transport)")
     args = parser.parse_args()
     cases = [
         (5, 1, args.steps),
@@ -212,11 +216,11 @@ def main():
     )
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
-        summary, start, megabytes, deviation = timed_run(config, per_process)
+        summary, start, megabytes, deviation = timed_run(config, per_process, args.transport)
         reference = simulator_rate(config)
         rate = summary["samples_per_second"]
-        bare = ceiling(-(-agents // per_process))
-        barrier = ceiling(-(-agents // per_process), barrier="agents")
+        bare = ceiling(-(-agents // per_process), transport=args.transport)
+        barrier = ceiling(-(-agents // per_process), barrier="agents", transport=args.transport)
         print(
             f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} "
             f"{rate:>9.1f} {start:>8.1f} "

@@ -163,13 +163,13 @@ def _node_loop(
 
 def ceiling(
     agents: int, rounds: int = 1500, raw: bool = True, density: float | None = None,
-    barrier: str = "supervisor",
+    barrier: str = "supervisor", transport: str = "udp",
 ) -> float:
     """Measure rounds per second of the bare message pattern with ``agents`` worker processes."""
     from sample_consensus.launch import RunOptions, child_environment, reserve_domain_id
 
     domain_id, lock = reserve_domain_id()
-    env = child_environment(RunOptions(out=None), domain_id)
+    env = child_environment(RunOptions(out=None, transport=transport), domain_id)
     argv = [
         sys.executable,
         os.path.abspath(__file__),

@@ -165,7 +165,7 @@ def main() -> int:
         print(f"{args.frozen} frozen")
         print(f"{'transport':>10} {'freeze s':>9}  worst held back per trial, s")
         worst = 0.0
-        for transport in ("default", "udp"):
+        for transport in ("shm", "udp"):
             env = child_environment(RunOptions(out=None, transport=transport), domain_id)
             for freeze in [float(f) for f in args.freezes.split(",")]:
                 held = [trial(env, freeze, args.frozen) for _ in range(args.trials)]

@@ -89,7 +89,7 @@ def _team(context):
 
 def generate_launch_description():
     # the launcher's Fast DDS profile (more initial announcements: no late discovery of a peer)
-    profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', str(discovery_profile()))
+    profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', str(discovery_profile('shm')))
     return LaunchDescription([
         SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE', profile),
         *(DeclareLaunchArgument(name, default_value=default, description=description)

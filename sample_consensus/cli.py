@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
-from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT
+from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT, TRANSPORTS
 from .models import is_double_integrator
 from .robots import DEFAULT_ROBOTS
 
@@ -566,11 +566,11 @@ def cmd_run(args) -> int:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
     if not args.agent_timeout > 0:
         raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
-    if args.transport == "default" and args.agent_timeout < MIN_SHM_AGENT_TIMEOUT:
+    if args.transport == "shm" and args.agent_timeout < MIN_SHM_AGENT_TIMEOUT:
         raise InputError(
             f"--agent-timeout: at least {MIN_SHM_AGENT_TIMEOUT} s over shared memory (got "
             f"{args.agent_timeout}): a killed process can stall the others' writers for 1 s; "
-            "use --transport udp for less"
+            "use the default --transport udp for less"
         )
     if robots:
         args.paced = True   # robots live in real time
@@ -862,8 +862,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESSES",
         help="ROS_STATIC_PEERS, ';'-separated: the other hosts",
     )
-    p.add_argument("--transport", choices=["default", "udp"], default="default",
-                   help="udp: no shared memory, every message over the network (several hosts)")
+    p.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
+                   help="udp: every message over the network stack, none through shared memory "
+                        "(a killed process cannot stall the others); shm: Fast DDS's shared "
+                        "memory on one host (about 7%% faster with 10 agents)"),
     p.add_argument(
         "--namespace",
         metavar="PATTERN",

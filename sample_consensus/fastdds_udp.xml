@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Fast DDS profile for runs across hosts (or network namespaces): UDPv4 only, no shared memory,
-     so that every message crosses the network stack it is meant to cross; the same faster
-     initial discovery announcements as fastdds_discovery.xml. -->
+<!-- Fast DDS profile of the launcher's UDP transport across hosts (or network namespaces):
+     UDPv4 only, no shared memory, so that every message crosses the network stack it is meant to
+     cross; the same faster initial discovery announcements as fastdds_discovery.xml. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>

@@ -30,7 +30,7 @@ from .errors import InputError
 from .robots import HAND_OFFSET, ROBOT_KINDS, hand_point
 from .schedule import initial_state
 from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT,
-                       SUPERVISOR_TIMEOUT)
+                       SUPERVISOR_TIMEOUT, TRANSPORTS)
 
 
 #: A line in which a child says why it ended ("agent: agent_5: supervisor silent ..."), or the
@@ -78,7 +78,7 @@ class RunOptions:
     supervisor: bool = True              # whether this host runs the supervisor
     # ROS_STATIC_PEERS: the other hosts, where multicast does not pass
     static_peers: str | None = None
-    transport: str = "default"           # or "udp": no shared memory (hosts, network namespaces)
+    transport: str = TRANSPORTS[0]       # TRANSPORTS: "udp" (no shared memory) or "shm"
     extra_env: dict = field(default_factory=dict)
     namespace: str | None = None  # pattern of each agent process's namespace, e.g. robot_{i}
     agent_ros_args: list = field(default_factory=list)  # more --ros-args for every agent process
@@ -118,19 +118,39 @@ def reserve_domain_id():
     )
 
 
-def discovery_profile(transport: str = "default") -> Path:
-    name = "fastdds_udp.xml" if transport == "udp" else "fastdds_discovery.xml"
+def discovery_profile(transport: str = TRANSPORTS[0], discovery_range: str = "SUBNET") -> Path:
+    """
+    Return the Fast DDS profile of a transport: UDP (held to the loopback on LOCALHOST), or shm.
+
+    "shm" is Fast DDS's built-in transports, shared memory on one host.
+    """
+    if transport not in TRANSPORTS:
+        raise InputError(f"transport {transport!r}: not one of {', '.join(TRANSPORTS)}")
+    if transport == "shm":
+        name = "fastdds_discovery.xml"
+    else:
+        name = "fastdds_loopback.xml" if discovery_range == "LOCALHOST" else "fastdds_udp.xml"
     return Path(__file__).resolve().parent / name
 
 
 def child_environment(options: RunOptions, domain_id: int) -> dict:
+    """
+    Return the environment of a run's processes: domain, discovery range, Fast DDS profile.
+
+    UDP on LOCALHOST: rmw_fastrtps adds shared memory to any profile when the range is LOCALHOST,
+    so the processes get SUBNET with a profile that holds UDP to the loopback interface: discovery
+    and data stay on this host all the same, and no process touches shared memory.
+    """
     env = {**os.environ, **options.extra_env}
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = options.discovery_range
+    profile = discovery_profile(options.transport, options.discovery_range)
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:   # Fast DDS 2.x; a user's own profile wins
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+        if profile.name == "fastdds_loopback.xml":
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     if options.static_peers:
         env["ROS_STATIC_PEERS"] = options.static_peers
-    # Fast DDS 2.x
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(discovery_profile(options.transport)))
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -538,11 +558,13 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
         else set()
     )
     for child in others:
+        if set(child.agent_ids) & lost:
+            continue   # the run went on without it; one still stuck is ended with the rest
         code = child.process.poll()
         if code is None:
             return (f"{child.name} still running {options.supervisor_timeout + 10:.0f} s "
                     "after the run finished")
-        if code != 0 and not set(child.agent_ids) & lost:
+        if code != 0:
             return f"{child.name} exited with {code}: {child.tail()}"
     return None
 

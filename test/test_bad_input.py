@@ -1,5 +1,6 @@
 """Input a careless user or an attacker gives: one line, exit 2, nothing written, nothing hung."""
 
+import json
 import os
 import signal
 import subprocess
@@ -12,7 +13,8 @@ import yaml
 
 from sample_consensus.config import from_mapping, load_config
 from sample_consensus.errors import InputError
-from sample_consensus.launch import Child, RunOptions, _start, run, stop_children
+from sample_consensus.launch import (Child, RunOptions, _start, _wait_for_the_end, run,
+                                     stop_children)
 
 EXAMPLE = dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                switch_every=5, steps=20, seed=3)
@@ -87,7 +89,8 @@ def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
     (["--time-scale", "nan"], "--time-scale: must be a finite number"),
     (["--agent-timeout", "inf"], "--agent-timeout: must be a finite number"),
     (["--time-scale", "-1"], "--time-scale: must be >= 0"),
-    (["--agent-timeout", "1.0"], "--agent-timeout: at least 1.5 s over shared memory"),
+    (["--agent-timeout", "1.0", "--transport", "shm"],
+     "--agent-timeout: at least 1.5 s over shared memory"),
     (["--robots", "accel"], "--robots: only with --plant simulated"),
     (["--plant", "simulated", "--robots", "tank"], "--robots: kinds of accel, velocity"),
 ])
@@ -144,6 +147,31 @@ def test_a_signal_while_a_child_starts_still_leaves_the_child_known(tmp_path, mo
         signal.signal(signal.SIGINT, previous)
         stop_children(children, grace=2.0)
     assert children[0].process.poll() is not None
+
+
+def test_a_lost_agent_stuck_past_the_end_is_ended_without_failing_the_run(tmp_path):
+    """
+    The supervisor lost agent 1 and finished without it; its process never ends by itself.
+
+    Seen in a loop of the process tests: an agent blocked in publish for ever after a
+    neighbour's SIGKILL (over shared memory), lost by the supervisor; the launcher then failed
+    the finished run ("still running 13 s after the run finished"). A healthy agent still running
+    is still a failure.
+    """
+    (tmp_path / "summary.json").write_text(json.dumps({"lost_agents": [1]}))
+    children: list[Child] = []
+    env = dict(os.environ)
+    try:
+        supervisor = _start(children, "supervisor", ["true"], env, tmp_path)
+        _start(children, "agent_1", ["sleep", "60"], env, tmp_path, agent_ids=[1])
+        options = RunOptions(out=tmp_path, supervisor_timeout=0.5)
+        assert _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json") is None
+        _start(children, "agent_2", ["sleep", "60"], env, tmp_path, agent_ids=[2])
+        failure = _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json")
+        assert failure == "agent_2 still running 10 s after the run finished"
+    finally:
+        stop_children(children, grace=2.0)
+    assert all(child.process.poll() is not None for child in children)
 
 
 def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_path):

@@ -14,7 +14,7 @@ import pytest
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
-from sample_consensus.launch import Child, RunOptions, run, run_in_process
+from sample_consensus.launch import Child, RunOptions, child_environment, run, run_in_process
 from processes import processes_mentioning
 from sample_consensus.simulate import simulate
 
@@ -81,6 +81,33 @@ def test_a_childs_failure_report_keeps_its_reason_ahead_of_a_stack_dump(tmp_path
     lines = child.tail().splitlines()
     assert lines[0] == "agent: agent_5: supervisor silent for 3.0 s"
     assert lines[-1] == log.read_text().strip().splitlines()[-1] and len(lines) == 6
+
+
+def test_by_default_no_process_of_a_run_opens_fast_dds_shared_memory(tmp_path, monkeypatch):
+    """
+    The launcher's default transport is UDP held to the loopback: no Fast DDS segment appears.
+
+    Over shared memory a neighbour's SIGKILL left an agent blocked in publish for ever (a loop
+    of the process tests); ``--transport shm`` still gives Fast DDS's own transports.
+    """
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=3, steps=300, seed=5))
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    before = set(os.listdir("/dev/shm"))
+    seen = set()
+
+    def look(record):
+        seen.update(name for name in os.listdir("/dev/shm") if name not in before)
+
+    summary = run(config, RunOptions(out=tmp_path / "udp", progress=look, paced=True,
+                                     time_scale=0.01))
+    assert summary["outcome"] == "finished" and summary["samples"] == 301
+    assert not [name for name in seen if name.startswith("fastrtps")], sorted(seen)[:5]
+    env = child_environment(RunOptions(out=None, transport="shm"), 7)
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("fastdds_discovery.xml")
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    with pytest.raises(InputError, match="transport 'tcp'"):
+        child_environment(RunOptions(out=None, transport="tcp"), 7)
 
 
 def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_process(tmp_path):

@@ -27,8 +27,13 @@ AGENT_TIMEOUT = 2.0
 #: Shortest AGENT_TIMEOUT over Fast DDS's shared memory: when a process is killed, the writers
 #: still delivering to its port may block for the port health check (1 s by default) before
 #: they move on. Seen here: three healthy agents silent 1.05 s after one was SIGKILLed, all lost
-#: with a 1.0 s timeout. Over UDP (--transport udp) no such stall exists.
+#: with a 1.0 s timeout. Over UDP (the default transport) no such stall exists.
 MIN_SHM_AGENT_TIMEOUT = 1.5
+#: The Fast DDS transports a run can use; the first is the default. Over shared memory a process
+#: killed by SIGKILL can stall the writers still delivering to it: 1 s each (the port health
+#: check), and once an agent blocked in publish for ever (a loop of the process tests). UDP on
+#: the loopback costs about 7 % with 10 agents and nothing measurable with 100 (README figures).
+TRANSPORTS = ("udp", "shm")
 #: s without a message from the supervisor, after the start, before agents hold zero and stop.
 SUPERVISOR_TIMEOUT = 3.0
 #: s an agent waits, on its awake clock, for the topology a sample names before it reports it
