@@ -8,8 +8,9 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={package_name: ["fastdds_discovery.xml", "fastdds_loopback.xml",
-                                   "fastdds_udp.xml"]},
+    package_data={
+        package_name: ["fastdds_discovery.xml", "fastdds_loopback.xml", "fastdds_udp.xml"]
+    },
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
