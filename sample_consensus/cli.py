@@ -865,7 +865,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
                    help="udp: every message over the network stack, none through shared memory "
                         "(a killed process cannot stall the others); shm: Fast DDS's shared "
-                        "memory on one host (about 7%% faster with 10 agents)"),
+                        "memory on one host"),
     p.add_argument(
         "--namespace",
         metavar="PATTERN",

@@ -237,12 +237,14 @@ class NativeExit:
         self.timer = ctypes.c_void_p()
         event = SigEvent(value=status, notify=sigev_thread,
                          function=ctypes.cast(self.libc._exit, ctypes.c_void_p).value)
-        self.armed = self.libc.timer_create(clock_monotonic, ctypes.byref(event),
-                                            ctypes.byref(self.timer)) == 0
-        if self.armed:
-            whole = int(seconds)
-            spec = TimerSpec(value=(whole, int((seconds - whole) * 1e9)))
-            self.armed = self.libc.timer_settime(self.timer, 0, ctypes.byref(spec), None) == 0
+        created = self.libc.timer_create(clock_monotonic, ctypes.byref(event),
+                                         ctypes.byref(self.timer)) == 0
+        whole = int(seconds)
+        spec = TimerSpec(value=(whole, int((seconds - whole) * 1e9)))
+        self.armed = created and self.libc.timer_settime(self.timer, 0, ctypes.byref(spec),
+                                                         None) == 0
+        if created and not self.armed:
+            self.libc.timer_delete(self.timer)
 
     def cancel(self) -> None:
         if self.armed:
