@@ -18,7 +18,7 @@ from sample_consensus import protocol
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
-from sample_consensus.launch import run_in_process, wait_until_started
+from sample_consensus.launch import RunOptions, child_environment, run_in_process, wait_until_started
 from sample_consensus.simulate import simulate
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
@@ -383,11 +383,12 @@ def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
     Kill the supervisor once the run has started (its first progress line).
 
     Before sample 0 an agent waits for its start timeout instead (a fixed 6 s sleep was before
-    sample 0 on a loaded machine).
+    sample 0 on a loaded machine). The processes get the launcher's environment: over Fast DDS's
+    shared memory an agent's writer could stall for seconds after the SIGKILL.
     """
     config = _write_config(tmp_path, 3000)
     out = tmp_path / "manual"
-    env = {**os.environ}
+    env = child_environment(RunOptions(out=None), int(os.environ["ROS_DOMAIN_ID"]))
     ros = ["--ros-args", "--params-file", str(config)]
     supervisor = subprocess.Popen(
         [
