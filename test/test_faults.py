@@ -336,9 +336,11 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
         end(launcher, str(tmp_path))
 
 
-def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing(tmp_path):
+@pytest.mark.parametrize("seconds", [4.0, 8.0])
+def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing(
+        tmp_path, seconds):
     """
-    SIGSTOP agent 3 for 4 s in drop mode: it is dropped, the rest finish, exit 0.
+    SIGSTOP agent 3 for 4 s (8 s) in drop mode: it is dropped, the rest finish, exit 0.
 
     On resume it has left the team: it must end quietly (before, it reported "supervisor
     silent" at ERROR, which aborted the run it was no longer part of). It learns that it was
@@ -347,11 +349,12 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     run's end: either way without an error.
     """
     config = _write_config(tmp_path, 1500)
-    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0")
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0",
+                            "--time-scale", "0.03" if seconds > 5 else "0.01")   # outlasts it
     try:
         _wait_until_running(out)
         frozen = _pid_of("--ids 3 ", tmp_path)
-        _freeze(frozen, 4.0)
+        _freeze(frozen, seconds)
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
