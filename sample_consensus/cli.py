@@ -418,7 +418,7 @@ def cmd_simulate(args) -> int:
     from .certificate import certify
     from .controller import delayed_controller, resolve_controller
     from .plots import disagreement_figure, lyapunov_figure
-    from .simulate import simulate, simulate_linear
+    from .simulate import decreased_every_sample, simulate, simulate_linear
 
     config = _load(args)
     if args.runs < 1:
@@ -459,12 +459,8 @@ def cmd_simulate(args) -> int:
     t = result.sample_times
     lyapunov_figure(result.lyapunov, t, certificate.certified_rate, out / "lyapunov.png")
     lyapunov_ratio = result.lyapunov[:, 1:] / result.lyapunov[:, :-1]
-    bound_held = bool(
-        np.all(
-            result.lyapunov
-            <= result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)
-        )
-    )
+    bound = result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)
+    bound_held = bool(np.all(result.lyapunov <= np.maximum(bound, result.lyapunov_floor)))
     summary = {
         "config": config.parameters(),
         "runs": args.runs,
@@ -480,7 +476,8 @@ def cmd_simulate(args) -> int:
             "median": float(np.median(result.disagreement[:, -1])),
         },
         "initial_disagreement": {"max": result.disagreement[:, 0].max()},
-        "lyapunov_decreased_every_sample": bool((lyapunov_ratio < 1).all()),
+        "lyapunov_decreased_every_sample": decreased_every_sample(
+            result.lyapunov, result.lyapunov_floor),
         "largest_lyapunov_ratio": lyapunov_ratio.max(),
         "rate_bound_held": bound_held,
         "version": __version__,

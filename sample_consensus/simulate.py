@@ -40,6 +40,42 @@ def lyapunov(position: np.ndarray, velocity: np.ndarray, transform: np.ndarray) 
     return np.sqrt((y0 * y0 + y1 * y1).sum(axis=(-2, -1)))
 
 
+#: Rounding units (eps times the largest state entry, through |T^-1|, over sqrt(entries)) within
+#: which a computed V is noise: once the team agrees to rounding, V levels off there instead of
+#: shrinking (Examples 1 and 2 over 3000 samples level off under 256 units). Below it V is not
+#: judged.
+ROUNDING_UNITS = 4096
+
+
+def lyapunov_floor(largest, entries: int, transform: np.ndarray) -> np.ndarray:
+    """
+    Return the V under which a computed V is rounding noise.
+
+    ``largest``: the largest magnitude of the entries V is of, per sample; ``entries``: how many.
+    """
+    unit = np.finfo(float).eps * np.linalg.norm(np.linalg.inv(transform), 2) * np.sqrt(entries)
+    return ROUNDING_UNITS * unit * np.asarray(largest, dtype=float)
+
+
+def state_lyapunov_floor(state: np.ndarray, transform: np.ndarray) -> np.ndarray:
+    """``lyapunov_floor`` of states (..., agents, dimensions, n), as ``state_lyapunov`` takes."""
+    return lyapunov_floor(np.abs(state).max(axis=(-3, -2, -1)), np.prod(state.shape[-3:]),
+                          transform)
+
+
+def decreased_every_sample(v, floor) -> bool | None:
+    """
+    Whether V fell from every sample to the next, unless it had come within its rounding floor.
+
+    The certificate says V shrinks at every sample; the arithmetic cannot show it below the
+    floor, so a step there is not judged. None with fewer than two samples.
+    """
+    v, floor = np.asarray(v, dtype=float), np.asarray(floor, dtype=float)
+    if v.shape[-1] < 2:
+        return None
+    return bool(np.all((v[..., 1:] < v[..., :-1]) | (v[..., 1:] <= floor[..., 1:])))
+
+
 def state_disagreement(state: np.ndarray) -> np.ndarray:
     """``disagreement`` for states of any model, (..., agents, dimensions, n)."""
     spread = state.max(axis=-3) - state.min(axis=-3)
@@ -66,6 +102,7 @@ class SimulationResult:
     #: (runs, steps + 1, agents, dimensions, n), models other than the double integrator
     state: np.ndarray | None = None
     input_delay: np.ndarray | None = None  # (runs, steps) s, with an input delay
+    lyapunov_floor: np.ndarray | None = None   # (runs, steps + 1): V's rounding floor
 
     @property
     def sample_times(self) -> np.ndarray:
@@ -114,11 +151,13 @@ def simulate_linear(
     held = np.zeros(state.shape[:-1] + (m,))
 
     def records(x, u):
-        v = delayed_lyapunov(x, u, transform) if delayed else state_lyapunov(x, transform)
-        return state_disagreement(x), v
+        z = np.concatenate([x, u], axis=-1) if delayed else x
+        return state_disagreement(x), state_lyapunov(z, transform), state_lyapunov_floor(
+            z, transform)
 
-    record_d, record_v = np.empty((runs, config.steps + 1)), np.empty((runs, config.steps + 1))
-    record_d[:, 0], record_v[:, 0] = records(state, held)
+    shape = (runs, config.steps + 1)
+    record_d, record_v, record_f = np.empty(shape), np.empty(shape), np.empty(shape)
+    record_d[:, 0], record_v[:, 0], record_f[:, 0] = records(state, held)
     trajectory = [state] if save_trajectories else None
     in_force = None
     for k in range(config.steps):
@@ -131,22 +170,17 @@ def simulate_linear(
             f, g = zoh(a, b, h[:, k])                                 # (runs, n, n), (runs, n, m)
             state = step_linear(state, u, f[:, None], g[:, None])
         held = u
-        record_d[:, k + 1], record_v[:, k + 1] = records(state, held)
+        record_d[:, k + 1], record_v[:, k + 1], record_f[:, k + 1] = records(state, held)
         if save_trajectories:
             trajectory.append(state)
-    result = SimulationResult(h, record_d, record_v, topology_index, input_delay=tau)
+    result = SimulationResult(h, record_d, record_v, topology_index, input_delay=tau,
+                              lyapunov_floor=record_f)
     if save_trajectories:
         result.weights = np.stack([s.weights for s in schedules])
         result.state = np.stack(trajectory, axis=1)
         result.position = result.state[..., 0]
         result.velocity = result.state[..., 1] if n > 1 else None
     return result
-
-
-def delayed_lyapunov(state, previous_input, transform) -> np.ndarray:
-    """V(z) = |T^-1 (z_i - mean(z))| over agents and axes, z = [x(t_k); u_(k-1)] ((n + m) T)."""
-    z = np.concatenate([state, previous_input], axis=-1)
-    return state_lyapunov(z, transform)
 
 
 def draw_runs(
@@ -182,9 +216,15 @@ def simulate(
     h = seconds(h_ns)
 
     shape = (runs, steps + 1)
-    record_d, record_v = np.empty(shape), np.empty(shape)
+    record_d, record_v, record_f = np.empty(shape), np.empty(shape), np.empty(shape)
+    entries = 2 * config.agents * config.dimensions
+
+    def largest(position, velocity):
+        return np.maximum(np.abs(position).max(axis=(-2, -1)), np.abs(velocity).max(axis=(-2, -1)))
+
     record_d[:, 0] = disagreement(position, velocity)
     record_v[:, 0] = lyapunov(position, velocity, transform)
+    record_f[:, 0] = largest(position, velocity)
     if save_trajectories:
         traj_p = np.empty((runs, steps + 1, config.agents, config.dimensions))
         traj_v = np.empty_like(traj_p)
@@ -197,11 +237,13 @@ def simulate(
         position, velocity = step_double_integrator(position, velocity, u, h[:, k, None, None])
         record_d[:, k + 1] = disagreement(position, velocity)
         record_v[:, k + 1] = lyapunov(position, velocity, transform)
+        record_f[:, k + 1] = largest(position, velocity)
         if save_trajectories:
             traj_p[:, k + 1], traj_v[:, k + 1] = position, velocity
         if progress is not None:
             progress(k + 1)
-    result = SimulationResult(h, record_d, record_v, topology_index)
+    result = SimulationResult(h, record_d, record_v, topology_index,
+                              lyapunov_floor=lyapunov_floor(record_f, entries, transform))
     if save_trajectories:
         result.weights = np.stack([s.weights for s in schedules])
         result.position, result.velocity = traj_p, traj_v

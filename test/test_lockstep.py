@@ -99,6 +99,20 @@ def test_the_in_order_reference_is_the_simulator():
     assert_inputs_match_reference(config, record)
 
 
+def test_a_run_that_agrees_to_rounding_still_reports_v_decreased():
+    """
+    Long enough for V to level off at rounding (the supervisor's V stops falling): its report
+    judges V above the rounding floor only, so a run the certificate covers says True.
+    """
+    config = team(agents=3, steps=3000, switch_every=5)
+    net = network(config)
+    record = net.run(net.in_order)
+    v = np.array(net.supervisor.lyapunov)
+    assert record.ended["outcome"] == "finished"
+    assert not np.all(np.diff(v) < 0)
+    assert record.ended["lyapunov_decreased_every_sample"] is True
+
+
 @settings(
     max_examples=1000,
     deadline=None,

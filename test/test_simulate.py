@@ -9,7 +9,16 @@ from sample_consensus.certificate import contraction_factor
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.schedule import draw_schedule, initial_state
-from sample_consensus.simulate import disagreement, lyapunov, simulate
+from sample_consensus.config import load_config
+from sample_consensus.simulate import (
+    decreased_every_sample,
+    disagreement,
+    lyapunov,
+    lyapunov_floor,
+    simulate,
+)
+
+from conftest import CONFIG_DIR
 
 
 def _reference_run(config, gain, run):
@@ -94,3 +103,47 @@ def test_lyapunov_contracts_by_rho_at_every_sample(
     assert np.all(v[:, 1:] < v[:, :-1])
     bound = v[:, :1] * np.concatenate([np.ones((4, 1)), np.cumprod(rho, axis=1)], axis=1)
     assert np.all(v <= bound * (1 + 1e-9))
+
+
+def test_a_decrease_is_judged_only_above_the_rounding_floor():
+    floor = np.full(5, 1e-12)
+    assert decreased_every_sample([4.0, 2.0, 1.0, 0.5, 0.25], floor) is True
+    assert decreased_every_sample([4.0, 2.0, 2.0, 0.5, 0.25], floor) is False     # level above
+    assert decreased_every_sample([4.0, 2.0, 3.0, 0.5, 0.25], floor) is False     # a rise
+    assert decreased_every_sample([4.0, 1e-13, 5e-13, 2e-13, 9e-13], floor) is True
+    assert decreased_every_sample([4.0, 1e-13, 2e-12, 1e-13, 1e-13], floor) is False
+    assert decreased_every_sample([4.0], floor[:1]) is None
+
+
+def test_the_floor_is_eps_of_the_largest_entry_through_t_inverse():
+    """4096 eps |x|max |T^-1|_2 sqrt(entries), computed here from its definition."""
+    t = np.array([[3.0, -5.0], [0.0, 2.0]])
+    expected = 4096 * 2.0 ** -52 * 12.0 * np.linalg.svd(np.linalg.inv(t))[1][0] * np.sqrt(8)
+    assert np.isclose(lyapunov_floor(12.0, 8, t), expected, rtol=1e-12)
+
+
+def test_long_runs_level_off_at_rounding_and_still_pass_the_check():
+    """
+    Examples 1 and 2 (ten agents), 3000 samples: V stops shrinking once the team agrees to
+    rounding (a plain "V fell at every sample" says no), under 256 units where it levels off,
+    and nowhere above the floor; the floor lies nine decades under V_0, so almost all is judged.
+    """
+    for name, agents in (("example1.yaml", None), ("example2.yaml", 10)):
+        overrides = {"steps": 3000, **({"agents": agents} if agents else {})}
+        config = load_config(CONFIG_DIR / name, **overrides)
+        gain, transform = controller(config.region)
+        result = simulate(config, gain, transform, runs=1)
+        v, floor = result.lyapunov[0], result.lyapunov_floor[0]
+        assert not np.all(np.diff(v) < 0), name          # the arithmetic levels off
+        assert decreased_every_sample(v, floor) is True, name
+        assert floor.max() < 1e-9 * v[0], name
+        assert v[-1] < floor[-1] / 16, name               # levelled off with room to spare
+
+
+def test_a_gain_outside_the_certificate_fails_the_check():
+    """Ten times the designed gain at hmax = 1: V grows, far above any rounding floor."""
+    config = load_config(CONFIG_DIR / "example1.yaml", steps=50)
+    gain, transform = controller(config.region)
+    result = simulate(config, 10 * gain, transform, runs=1)
+    assert decreased_every_sample(result.lyapunov, result.lyapunov_floor) is False
+    assert result.lyapunov[0, -1] > result.lyapunov[0, 0]

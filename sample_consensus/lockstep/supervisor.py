@@ -28,7 +28,8 @@ from ..controller import agent_law, delayed_controller
 from ..dynamics import seconds
 from ..errors import InputError
 from ..schedule import draw_schedule
-from ..simulate import SimulationResult, state_disagreement, state_lyapunov
+from ..simulate import (SimulationResult, decreased_every_sample, state_disagreement,
+                        state_lyapunov, state_lyapunov_floor)
 from ..state_layout import StateLayout
 from ..timing import MAX_RECORDS, timing_summary
 from ..topology import laplacian, nonzero_spectrum, random_topologies, validate_topology
@@ -101,6 +102,7 @@ class SupervisorMachine:
         self.active = np.ones(n, dtype=bool)
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
+        self.lyapunov_floor: list[float] = []   # V's rounding floor at each sample
         self.completed = 0
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
         self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
@@ -397,7 +399,9 @@ class SupervisorMachine:
         team = self.active
         self.completed = k + 1
         self.disagreement.append(float(state_disagreement(self.state[k, team])))
-        self.lyapunov.append(float(state_lyapunov(self._lyapunov_state(k)[team], self.transform)))
+        of = self._lyapunov_state(k)[team]
+        self.lyapunov.append(float(state_lyapunov(of, self.transform)))
+        self.lyapunov_floor.append(float(state_lyapunov_floor(of, self.transform)))
         if self.config.delayed:   # u_k, held over the start of sample k + 1
             self._inputs = self.law.input(laplacian(self.in_force),
                                           np.nan_to_num(self.state[k]))   # a dropped agent's: none
@@ -659,7 +663,7 @@ class SupervisorMachine:
         ]
         # V is over the team: compare only samples after the team last changed
         last_change = max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0])
-        after_last_change = v[last_change:]
+        floor = np.array(self.lyapunov_floor)[last_change:]
         return {
             "outcome": self.phase.value,
             "reason": reason,
@@ -667,7 +671,7 @@ class SupervisorMachine:
             "steps": self.config.steps,
             "final_disagreement": self.disagreement[-1] if self.disagreement else None,
             "lyapunov_decreased_every_sample": (
-                bool(np.all(np.diff(after_last_change) < 0)) if v.size > 1 else None
+                decreased_every_sample(v[last_change:], floor) if v.size > 1 else None
             ),
             "wall_time_s": wall,
             "samples_per_second": self.completed / wall if wall > 0 else None,
