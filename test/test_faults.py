@@ -18,7 +18,8 @@ from sample_consensus import protocol
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
-from sample_consensus.launch import RunOptions, child_environment, run_in_process, wait_until_started
+from sample_consensus.launch import (RunOptions, child_environment, run_in_process,
+                                     wait_until_started)
 from sample_consensus.simulate import simulate
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
