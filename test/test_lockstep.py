@@ -101,8 +101,10 @@ def test_the_in_order_reference_is_the_simulator():
 
 def test_a_run_that_agrees_to_rounding_still_reports_v_decreased():
     """
-    Long enough for V to level off at rounding (the supervisor's V stops falling): its report
-    judges V above the rounding floor only, so a run the certificate covers says True.
+    Run long enough for V to level off at rounding: the report still says V decreased.
+
+    The supervisor's V stops falling there; its report judges V above the rounding floor only,
+    so a run the certificate covers says True.
     """
     config = team(agents=3, steps=3000, switch_every=5)
     net = network(config)

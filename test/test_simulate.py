@@ -124,9 +124,11 @@ def test_the_floor_is_eps_of_the_largest_entry_through_t_inverse():
 
 def test_long_runs_level_off_at_rounding_and_still_pass_the_check():
     """
-    Examples 1 and 2 (ten agents), 3000 samples: V stops shrinking once the team agrees to
-    rounding (a plain "V fell at every sample" says no), under 256 units where it levels off,
-    and nowhere above the floor; the floor lies nine decades under V_0, so almost all is judged.
+    Run Examples 1 and 2 (ten agents) for 3000 samples: V falls wherever it is judged.
+
+    V stops shrinking once the team agrees to rounding (a plain "V fell at every sample" says
+    no), under 256 units where it levels off, and nowhere above the floor; the floor lies nine
+    decades under V_0, so almost all of the run is judged.
     """
     for name, agents in (("example1.yaml", None), ("example2.yaml", 10)):
         overrides = {"steps": 3000, **({"agents": agents} if agents else {})}
