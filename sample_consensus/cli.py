@@ -458,7 +458,9 @@ def cmd_simulate(args) -> int:
     disagreement_figure(result.disagreement, np.ravel(gain), out / "disagreement.png")
     t = result.sample_times
     lyapunov_figure(result.lyapunov, t, certificate.certified_rate, out / "lyapunov.png")
-    lyapunov_ratio = result.lyapunov[:, 1:] / result.lyapunov[:, :-1]
+    # over the steps that end above V's rounding floor, as the check judges them
+    judged = result.lyapunov[:, 1:] > result.lyapunov_floor[:, 1:]
+    lyapunov_ratio = (result.lyapunov[:, 1:] / result.lyapunov[:, :-1])[judged]
     bound = result.lyapunov[:, :1] * np.exp(-certificate.certified_rate * t) * (1 + 1e-9)
     bound_held = bool(np.all(result.lyapunov <= np.maximum(bound, result.lyapunov_floor)))
     summary = {
@@ -478,7 +480,7 @@ def cmd_simulate(args) -> int:
         "initial_disagreement": {"max": result.disagreement[:, 0].max()},
         "lyapunov_decreased_every_sample": decreased_every_sample(
             result.lyapunov, result.lyapunov_floor),
-        "largest_lyapunov_ratio": lyapunov_ratio.max(),
+        "largest_lyapunov_ratio": lyapunov_ratio.max() if lyapunov_ratio.size else None,
         "rate_bound_held": bound_held,
         "version": __version__,
     }

@@ -100,3 +100,14 @@ def test_simulate_writes_summary_figure_and_trajectories(tmp_path):
     # the weights in force at sample k are weights[r, topology_index[r, k]]: a valid topology
     w = data["weights"][1, data["topology_index"][1, 17]]
     assert np.allclose(w, w.T) and np.all(np.diag(w) == 0)
+
+
+def test_a_simulation_that_agrees_to_rounding_reports_v_decreased(tmp_path):
+    """3000 samples of Example 1: V levels off at rounding, and no judged step has it grow."""
+    out = cli("simulate", CONFIG_DIR / "example1.yaml", "--runs", 2, "--steps", 3000,
+              "--out", tmp_path)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["lyapunov_decreased_every_sample"] is True
+    assert summary["rate_bound_held"] is True
+    assert summary["largest_lyapunov_ratio"] < 1
