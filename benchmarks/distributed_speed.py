@@ -17,14 +17,18 @@ system's share of it: what is left to gain without changing the protocol. "agent
 the same deliveries with the supervisor off the critical path (each worker goes on to round k + 1
 once it holds round k's states; message_ceiling.py --barrier agents): what moving the barrier
 into the agents could gain at most. "MB" is the largest
-resident memory of one agent process (VmHWM, read from /proc while it runs).
+resident memory of one agent process (VmHWM, read from /proc while it runs); "cores" the CPU
+time of all the run's processes from sample 0, per second of wall time, while all of them ran
+(2.00 would be both cores of the machine: the run is CPU-bound).
 """
 
 import argparse
 import json
+import os
 import tempfile
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from sample_consensus.config import load_config
@@ -45,39 +49,75 @@ def simulator_rate(config) -> float:
     return (config.steps + 1) / (time.perf_counter() - start)
 
 
-def largest_agent_process_mb(marker: str, stop: threading.Event, found: dict) -> None:
-    """Poll /proc for agent processes whose command line holds ``marker``: their peak RSS."""
+@dataclass
+class Watch:
+    """What ``watch_run`` saw of a run's processes."""
+
+    megabytes: dict = field(default_factory=dict)   # agent pid -> peak resident MB
+    cpu: list = field(default_factory=list)         # (s, CPU s of all) from sample 0, all alive
+
+    def busy_cores(self) -> float:
+        """Cores the run's processes kept busy from sample 0 while all of them ran."""
+        if len(self.cpu) < 2:
+            return float("nan")
+        (t0, c0), (t1, c1) = self.cpu[0], self.cpu[-1]
+        return (c1 - c0) / (t1 - t0)
+
+
+def watch_run(marker: str, stop: threading.Event, running: threading.Event, seen: Watch) -> None:
+    """
+    Poll /proc for the run's processes (command lines holding ``marker``).
+
+    The peak RSS of each agent process (VmHWM), and once ``running`` (sample 0) the CPU time of
+    all of them together, for as long as every process seen then is still there.
+    """
+    ticks = os.sysconf("SC_CLK_TCK")
+    first = None
     while not stop.wait(0.5):
+        cpu = {}
         for proc in Path("/proc").iterdir():
             try:
                 cmdline = (proc / "cmdline").read_bytes()
-                if marker.encode() in cmdline and b"sample_consensus.agent" in cmdline:
+                if marker.encode() not in cmdline or b"sample_consensus." not in cmdline:
+                    continue
+                fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+                cpu[proc.name] = (int(fields[11]) + int(fields[12])) / ticks   # utime + stime
+                if b"sample_consensus.agent" in cmdline:
                     status = (proc / "status").read_text()
                     peak = int(status.split("VmHWM:")[1].split()[0]) / 1024
-                    found[proc.name] = max(found.get(proc.name, 0.0), peak)
+                    seen.megabytes[proc.name] = max(seen.megabytes.get(proc.name, 0.0), peak)
             except (OSError, IndexError, ValueError):
                 continue   # gone meanwhile, or not ours
+        if running.is_set():
+            first = first or set(cpu)
+            if first <= set(cpu):
+                seen.cpu.append((time.monotonic(), sum(cpu.values())))
 
 
-def timed_run(config, per_process: int, transport: str) -> tuple[dict, float, float, float]:
+def timed_run(config, per_process: int, transport: str) -> tuple[dict, float, Watch, float]:
     """
-    Run the team once; return (summary, start, MB, off the simulator).
+    Run the team once; return (summary, start, what was seen of its processes, off).
 
-    ``start``: s from the launch to sample 0; ``MB``: the largest agent process; ``off``: the
-    largest difference of its positions and velocities from the simulator's.
+    ``start``: s from the launch to sample 0; ``off``: the largest difference of its positions
+    and velocities from the simulator's.
     """
     import numpy as np
 
     first = []
     with tempfile.TemporaryDirectory() as out:
-        stop, memory = threading.Event(), {}
-        watcher = threading.Thread(target=largest_agent_process_mb, args=(out, stop, memory))
+        stop, running, seen = threading.Event(), threading.Event(), Watch()
+        watcher = threading.Thread(target=watch_run, args=(out, stop, running, seen))
         watcher.start()
         started = time.monotonic()
+
+        def on_progress(record):
+            running.set()
+            first or first.append(time.monotonic())
+
         try:
             summary = run(config, RunOptions(
                 out=Path(out), agents_per_process=per_process, transport=transport,
-                progress=lambda record: first or first.append(time.monotonic()),
+                progress=on_progress,
                 # a thousand nodes take longer to discover each other than the default allows
                 start_timeout=max(60.0, 0.5 * config.agents),
                 agent_timeout=max(2.0, 0.01 * config.agents)))
@@ -91,7 +131,7 @@ def timed_run(config, per_process: int, transport: str) -> tuple[dict, float, fl
                         if got[name].shape == getattr(expected, name).shape else float("inf")
                         for name in ("position", "velocity"))
     start = first[0] - started if first else float("nan")
-    return summary, start, max(memory.values(), default=float("nan")), deviation
+    return summary, start, seen, deviation
 
 
 def in_process_rate(steps: int) -> float:
@@ -117,7 +157,6 @@ def across_namespaces(steps: int) -> None:
     Against the same six on one host, UDP and then shared memory (transport shm). Needs root;
     skipped with the reason if not.
     """
-    import os
     import subprocess
     import sys
 
@@ -211,12 +250,12 @@ def main():
         cases = [case for case in cases if case[0] in keep]
     print(
         f"{'agents':>6} {'processes':>9} {'samples':>7} {'rate /s':>9} {'start s':>8} "
-        f"{'total s':>8} {'MB':>5} {'simulator /s':>12} {'ratio':>6} "
+        f"{'total s':>8} {'MB':>5} {'cores':>5} {'simulator /s':>12} {'ratio':>6} "
         f"{'ceiling /s':>10} {'of ceiling':>10} {'agent barrier /s':>16} {'off simulator':>13}"
     )
     for agents, per_process, steps in cases:
         config = load_config(EXAMPLE_2, agents=agents, steps=steps)
-        summary, start, megabytes, deviation = timed_run(config, per_process, args.transport)
+        summary, start, seen, deviation = timed_run(config, per_process, args.transport)
         reference = simulator_rate(config)
         rate = summary["samples_per_second"]
         bare = ceiling(-(-agents // per_process), transport=args.transport)
@@ -224,7 +263,9 @@ def main():
         print(
             f"{agents:>6} {summary['launcher']['processes']:>9} {summary['samples']:>7} "
             f"{rate:>9.1f} {start:>8.1f} "
-            f"{summary['launcher']['total_wall_time_s']:>8.1f} {megabytes:>5.0f} "
+            f"{summary['launcher']['total_wall_time_s']:>8.1f} "
+            f"{max(seen.megabytes.values(), default=float('nan')):>5.0f} "
+            f"{seen.busy_cores():>5.2f} "
             f"{reference:>12.0f} {reference / rate:>6.0f}x {bare:>10.1f} "
             f"{100 * rate / bare:>9.0f}% {barrier:>16.1f} {deviation:>13.1e}",
             flush=True,
