@@ -18,8 +18,8 @@ from .dynamics import NANOSECONDS_PER_SECOND
 from .errors import InputError
 from .lockstep import Phase, RunStatus
 from .schedule import draw_schedule
-from .simulate import (decreased_every_sample, state_disagreement, state_lyapunov,
-                       state_lyapunov_floor)
+from .simulate import (decreased_every_sample, lyapunov_floor, rounding_scale,
+                       state_disagreement, state_lyapunov)
 from .timing import decode_timing, timing_summary
 from .state_layout import StateLayout, agent_parts
 from .yamlfile import read_yaml
@@ -194,7 +194,8 @@ def analyze(folder: str | Path, compare_with_simulator: bool = True) -> dict:
         "version": run.version,
         "topology_switches": len(run.topologies),
         "lyapunov_decreased_every_sample": (
-            decreased_every_sample(finite_v, state_lyapunov_floor(state[complete], run.transform))
+            decreased_every_sample(
+                finite_v, lyapunov_floor(rounding_scale(state[complete]), run.transform))
             if finite_v.size > 1 else None
         ),
         "samples_with_missing_states": missing,

@@ -47,20 +47,19 @@ def lyapunov(position: np.ndarray, velocity: np.ndarray, transform: np.ndarray) 
 ROUNDING_UNITS = 4096
 
 
-def lyapunov_floor(largest, entries: int, transform: np.ndarray) -> np.ndarray:
+def rounding_scale(state: np.ndarray) -> np.ndarray:
+    """|x|max sqrt(entries) of states (..., agents, dimensions, n): what V's rounding scales by."""
+    return np.abs(state).max(axis=(-3, -2, -1)) * np.sqrt(np.prod(state.shape[-3:]))
+
+
+def lyapunov_floor(scale, transform: np.ndarray) -> np.ndarray:
     """
-    Return the V under which a computed V is rounding noise.
+    Return the V under which a computed V is rounding noise, for ``rounding_scale`` values.
 
-    ``largest``: the largest magnitude of the entries V is of, per sample; ``entries``: how many.
+    Kept apart from the scale so that a run records one number a sample and inverts T once.
     """
-    unit = np.finfo(float).eps * np.linalg.norm(np.linalg.inv(transform), 2) * np.sqrt(entries)
-    return ROUNDING_UNITS * unit * np.asarray(largest, dtype=float)
-
-
-def state_lyapunov_floor(state: np.ndarray, transform: np.ndarray) -> np.ndarray:
-    """``lyapunov_floor`` of states (..., agents, dimensions, n), as ``state_lyapunov`` takes."""
-    return lyapunov_floor(np.abs(state).max(axis=(-3, -2, -1)), np.prod(state.shape[-3:]),
-                          transform)
+    unit = np.finfo(float).eps * np.linalg.norm(np.linalg.inv(transform), 2)
+    return ROUNDING_UNITS * unit * np.asarray(scale, dtype=float)
 
 
 def decreased_every_sample(v, floor) -> bool | None:
@@ -152,8 +151,7 @@ def simulate_linear(
 
     def records(x, u):
         z = np.concatenate([x, u], axis=-1) if delayed else x
-        return state_disagreement(x), state_lyapunov(z, transform), state_lyapunov_floor(
-            z, transform)
+        return state_disagreement(x), state_lyapunov(z, transform), rounding_scale(z)
 
     shape = (runs, config.steps + 1)
     record_d, record_v, record_f = np.empty(shape), np.empty(shape), np.empty(shape)
@@ -174,7 +172,7 @@ def simulate_linear(
         if save_trajectories:
             trajectory.append(state)
     result = SimulationResult(h, record_d, record_v, topology_index, input_delay=tau,
-                              lyapunov_floor=record_f)
+                              lyapunov_floor=lyapunov_floor(record_f, transform))
     if save_trajectories:
         result.weights = np.stack([s.weights for s in schedules])
         result.state = np.stack(trajectory, axis=1)
@@ -243,7 +241,8 @@ def simulate(
         if progress is not None:
             progress(k + 1)
     result = SimulationResult(h, record_d, record_v, topology_index,
-                              lyapunov_floor=lyapunov_floor(record_f, entries, transform))
+                              lyapunov_floor=lyapunov_floor(np.sqrt(entries) * record_f,
+                                                            transform))
     if save_trajectories:
         result.weights = np.stack([s.weights for s in schedules])
         result.position, result.velocity = traj_p, traj_v

@@ -15,6 +15,7 @@ from sample_consensus.simulate import (
     disagreement,
     lyapunov,
     lyapunov_floor,
+    rounding_scale,
     simulate,
 )
 
@@ -119,7 +120,10 @@ def test_the_floor_is_eps_of_the_largest_entry_through_t_inverse():
     """4096 eps |x|max |T^-1|_2 sqrt(entries), computed here from its definition."""
     t = np.array([[3.0, -5.0], [0.0, 2.0]])
     expected = 4096 * 2.0 ** -52 * 12.0 * np.linalg.svd(np.linalg.inv(t))[1][0] * np.sqrt(8)
-    assert np.isclose(lyapunov_floor(12.0, 8, t), expected, rtol=1e-12)
+    state = np.zeros((4, 1, 2))
+    state[2, 0, 1] = -12.0
+    assert np.isclose(rounding_scale(state), 12.0 * np.sqrt(8), rtol=1e-15)
+    assert np.isclose(lyapunov_floor(rounding_scale(state), t), expected, rtol=1e-12)
 
 
 def test_long_runs_level_off_at_rounding_and_still_pass_the_check():

@@ -29,7 +29,7 @@ from ..dynamics import seconds
 from ..errors import InputError
 from ..schedule import draw_schedule
 from ..simulate import (SimulationResult, decreased_every_sample, state_disagreement,
-                        state_lyapunov, state_lyapunov_floor)
+                        lyapunov_floor, rounding_scale, state_lyapunov)
 from ..state_layout import StateLayout
 from ..timing import MAX_RECORDS, timing_summary
 from ..topology import laplacian, nonzero_spectrum, random_topologies, validate_topology
@@ -102,7 +102,7 @@ class SupervisorMachine:
         self.active = np.ones(n, dtype=bool)
         self.disagreement: list[float] = []
         self.lyapunov: list[float] = []
-        self.lyapunov_floor: list[float] = []   # V's rounding floor at each sample
+        self.rounding_scale: list[float] = []   # of V's rounding floor, at each sample
         self.completed = 0
         self.ready_agents: dict[str, dict[str, str]] = {}   # node -> its latest 'ready' values
         self.heard_names: set[str] = set()                  # nodes heard while waiting (bounded)
@@ -399,9 +399,9 @@ class SupervisorMachine:
         team = self.active
         self.completed = k + 1
         self.disagreement.append(float(state_disagreement(self.state[k, team])))
-        of = self._lyapunov_state(k)[team]
-        self.lyapunov.append(float(state_lyapunov(of, self.transform)))
-        self.lyapunov_floor.append(float(state_lyapunov_floor(of, self.transform)))
+        measured = self._lyapunov_state(k)[team]
+        self.lyapunov.append(float(state_lyapunov(measured, self.transform)))
+        self.rounding_scale.append(float(rounding_scale(measured)))
         if self.config.delayed:   # u_k, held over the start of sample k + 1
             self._inputs = self.law.input(laplacian(self.in_force),
                                           np.nan_to_num(self.state[k]))   # a dropped agent's: none
@@ -663,7 +663,7 @@ class SupervisorMachine:
         ]
         # V is over the team: compare only samples after the team last changed
         last_change = max([e["sample"] for e in self.events if e["event"] == "agent lost"] or [0])
-        floor = np.array(self.lyapunov_floor)[last_change:]
+        floor = lyapunov_floor(self.rounding_scale[last_change:], self.transform)
         return {
             "outcome": self.phase.value,
             "reason": reason,
