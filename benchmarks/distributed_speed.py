@@ -64,15 +64,15 @@ class Watch:
         return (c1 - c0) / (t1 - t0)
 
 
-def watch_run(marker: str, stop: threading.Event, running: threading.Event, seen: Watch) -> None:
+def watch_run(marker: str, stop: threading.Event, sample_zero: list, seen: Watch) -> None:
     """
     Poll /proc for the run's processes (command lines holding ``marker``).
 
-    The peak RSS of each agent process (VmHWM), and once ``running`` (sample 0) the CPU time of
-    all of them together, for as long as every process seen then is still there.
+    The peak RSS of each agent process (VmHWM), and once ``sample_zero`` holds the time of
+    sample 0, the CPU time of all of them together, while every process seen then is there.
     """
     ticks = os.sysconf("SC_CLK_TCK")
-    first = None
+    present = None
     while not stop.wait(0.5):
         cpu = {}
         for proc in Path("/proc").iterdir():
@@ -88,9 +88,9 @@ def watch_run(marker: str, stop: threading.Event, running: threading.Event, seen
                     seen.megabytes[proc.name] = max(seen.megabytes.get(proc.name, 0.0), peak)
             except (OSError, IndexError, ValueError):
                 continue   # gone meanwhile, or not ours
-        if running.is_set():
-            first = first or set(cpu)
-            if first <= set(cpu):
+        if sample_zero:
+            present = present or set(cpu)
+            if present <= set(cpu):
                 seen.cpu.append((time.monotonic(), sum(cpu.values())))
 
 
@@ -105,19 +105,14 @@ def timed_run(config, per_process: int, transport: str) -> tuple[dict, float, Wa
 
     first = []
     with tempfile.TemporaryDirectory() as out:
-        stop, running, seen = threading.Event(), threading.Event(), Watch()
-        watcher = threading.Thread(target=watch_run, args=(out, stop, running, seen))
+        stop, seen = threading.Event(), Watch()
+        watcher = threading.Thread(target=watch_run, args=(out, stop, first, seen))
         watcher.start()
         started = time.monotonic()
-
-        def on_progress(record):
-            running.set()
-            first or first.append(time.monotonic())
-
         try:
             summary = run(config, RunOptions(
                 out=Path(out), agents_per_process=per_process, transport=transport,
-                progress=on_progress,
+                progress=lambda record: first or first.append(time.monotonic()),
                 # a thousand nodes take longer to discover each other than the default allows
                 start_timeout=max(60.0, 0.5 * config.agents),
                 agent_timeout=max(2.0, 0.01 * config.agents)))
