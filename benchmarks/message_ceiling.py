@@ -10,7 +10,7 @@ workers, every worker answers with one JointState on the shared states topic, wh
 and the coordinator read (N (N + 1) deliveries), and the coordinator starts the next round once
 it has all N. This is what a lockstep sample of `sample-consensus run` costs in messages, without
 stepping, checking or computing anything: the rate no implementation of this protocol on rclpy
-can beat on the machine. States are taken as bytes, as the system takes them; ``--converted``
+can beat on the machine. States are sent and taken as bytes, as the system does; ``--converted``
 takes them as message objects instead, to show what that conversion costs. ``--neighbours P``
 measures the pattern the system does not use, for comparison: a topic per worker, each worker
 reading only its neighbours in a fixed random graph with edge probability P (the coordinator
@@ -66,9 +66,8 @@ def _node_loop(
     done, start_at = [], []
 
     def send(k):
-        state_pub.publish(
-            protocol.state_message(index, k, np.zeros((1, 2)), np.zeros((1, 1)), layout)
-        )
+        state_pub.publish(protocol.serialized_states(
+            None, k, [(index, np.zeros((1, 2)), np.zeros((1, 1)))], layout))
 
     def on_sample(msg):
         k = int(msg.data[0])

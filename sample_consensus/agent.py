@@ -201,15 +201,11 @@ class AgentHost(Node):
         by_stamp: dict[int, dict] = {}
         for action in actions:
             by_stamp.setdefault(action.stamp_ns, {})[action.agent_id] = action
+        host = self.machine.name if self.batched else None
         for stamp_ns, newest in by_stamp.items():
-            if not self.batched:
-                (action,) = newest.values()
-                self.writer.state_publisher.publish(protocol.state_message(
-                    action.agent_id, stamp_ns, action.state, action.held_input, self.layout))
-            else:
-                self.state_publisher.publish(protocol.batch_message(
-                    self.machine.name, stamp_ns,
-                    [(a.agent_id, a.state, a.held_input) for a in newest.values()], self.layout))
+            self.writer.state_publisher.publish(protocol.serialized_states(
+                host, stamp_ns, [(a.agent_id, a.state, a.held_input) for a in newest.values()],
+                self.layout))
 
     def _apply(self, actions) -> None:
         states = []

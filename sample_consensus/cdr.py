@@ -12,6 +12,7 @@ and the writer may leave padding after the last field.
 
 from __future__ import annotations
 
+import functools
 import struct
 from typing import NamedTuple
 
@@ -105,3 +106,41 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     except UnicodeDecodeError:
         raise InputError("state: a string that is not UTF-8") from None
     return JointStateFields(sec, nanosec, frame_id, names, *arrays)
+
+
+def encode_joint_state(stamp_ns: int, frame_id: str, names, position, velocity,
+                       effort) -> bytes:
+    """
+    Serialize a JointState as rmw_fastrtps does (little endian), bytes a publisher sends as is.
+
+    A process publishes one state message a sample: writing its bytes here skips building a
+    message object and rclpy's conversion of it. The frame and the names, the same every sample,
+    are encoded once.
+    """
+    sec, nanosec = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
+    out = bytearray(_LITTLE)
+    out += b"\x00\x00"
+    out += _STAMP["<"].pack(sec, nanosec)
+    out += _names_block(frame_id, tuple(names))
+    for values in (position, velocity, effort):
+        out += bytes(-(len(out) - _HEADER) % 4)
+        out += _UINT32["<"].pack(len(values))
+        if values:
+            out += bytes(-(len(out) - _HEADER) % 8)
+            out += struct.pack(f"<{len(values)}d", *values)
+    out += bytes(-(len(out) - _HEADER) % 4)
+    return bytes(out)
+
+
+@functools.lru_cache(maxsize=MAX_NAMES_SEEN)
+def _names_block(frame_id: str, names: tuple) -> bytes:
+    """Encode the frame and the names, from just after the stamp (4-aligned there)."""
+    out = bytearray()
+    for index, text in enumerate((frame_id, None, *names)):
+        out += bytes(-len(out) % 4)
+        if text is None:   # the names' count, between the frame and the names
+            out += _UINT32["<"].pack(len(names))
+            continue
+        encoded = text.encode("utf-8") + b"\x00"
+        out += _UINT32["<"].pack(len(encoded)) + encoded
+    return bytes(out)

@@ -50,7 +50,7 @@ from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
 from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
-from .cdr import decode_joint_state
+from .cdr import decode_joint_state, encode_joint_state
 from .errors import InputError
 from .lockstep import (
     AGENT_STATUS_TOPIC,
@@ -203,12 +203,7 @@ def state_message(
     State (dimensions, n) and held input (dimensions, m): for the double integrator one joint per
     axis with position, velocity, and as effort the acceleration held over [t_{k-1}, t_k).
     """
-    msg = JointState()
-    msg.header.stamp = stamp(stamp_ns)
-    msg.header.frame_id = agent_name(index)
-    msg.name = layout.joint_names()
-    msg.position, msg.velocity, msg.effort = layout.encode(state, held_input)
-    return msg
+    return _joint_state(stamp_ns, *_lone_fields(index, state, held_input, layout))
 
 
 def batch_message(host: str, stamp_ns: int, parts, layout: StateLayout) -> JointState:
@@ -218,17 +213,42 @@ def batch_message(host: str, stamp_ns: int, parts, layout: StateLayout) -> Joint
     One message for all: frame ``host``, agent i's joints named ``agent_<i>/x``, ``agent_<i>/y``,
     ..., its values at the same places of position, velocity and effort.
     """
-    msg = JointState()
-    msg.header.stamp = stamp(stamp_ns)
-    msg.header.frame_id = host
-    position, velocity, effort = [], [], []
+    return _joint_state(stamp_ns, *_batch_fields(host, parts, layout))
+
+
+def serialized_states(host: str | None, stamp_ns: int, parts, layout: StateLayout) -> bytes:
+    """
+    Return the bytes of ``batch_message`` (``host`` None: of ``state_message``, one part).
+
+    What the agents publish: the same message, serialized without a message object.
+    """
+    fields = (_lone_fields(*parts[0], layout) if host is None
+              else _batch_fields(host, parts, layout))
+    return encode_joint_state(stamp_ns, *fields)
+
+
+def _lone_fields(index: int, state: np.ndarray, held_input: np.ndarray, layout: StateLayout):
+    """(frame, names, position, velocity, effort) of one agent's state message."""
+    return (agent_name(index), layout.joint_names(), *layout.encode(state, held_input))
+
+
+def _batch_fields(host: str, parts, layout: StateLayout):
+    """(frame, names, position, velocity, effort) of a process's message of several agents."""
+    names, position, velocity, effort = [], [], [], []
     for index, state, held_input in parts:
-        msg.name.extend(layout.joint_names_of(agent_name(index)))
+        names += layout.joint_names_of(agent_name(index))
         p, v, e = layout.encode(state, held_input)
         position += p
         velocity += v
         effort += e
-    msg.position, msg.velocity, msg.effort = position, velocity, effort
+    return host, names, position, velocity, effort
+
+
+def _joint_state(stamp_ns: int, frame: str, names, position, velocity, effort) -> JointState:
+    msg = JointState()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.header.frame_id = frame
+    msg.name, msg.position, msg.velocity, msg.effort = names, position, velocity, effort
     return msg
 
 

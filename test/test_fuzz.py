@@ -10,7 +10,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
-from sample_consensus.cdr import decode_joint_state
+from sample_consensus.cdr import decode_joint_state, encode_joint_state
 from sample_consensus.state_layout import StateLayout
 from sample_consensus.config import load_config
 from sample_consensus.design import Region
@@ -218,6 +218,34 @@ def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
             assert decode_joint_state(data[:cut]) == fields
         except InputError:
             pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.text(
+        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
+        max_size=12,
+    ),
+    names,
+    any_floats,
+    any_floats,
+    any_floats,
+    st.integers(0, (2**31 - 1) * 10**9 + 999_999_999),
+)
+def test_cdr_writer_is_read_by_rclpy_as_the_message_it_encodes(
+    frame, name, position, velocity, effort, stamp_ns
+):
+    """The hand writer against rclpy's deserialisation, and back through the hand reader."""
+    data = encode_joint_state(stamp_ns, frame, name, position, velocity, effort)
+    got = deserialize_message(data, JointState)
+    assert protocol.nanoseconds(got.header.stamp) == stamp_ns and got.header.frame_id == frame
+    assert list(got.name) == name
+    for expected, array in ((position, got.position), (velocity, got.velocity),
+                            (effort, got.effort)):
+        assert np.array_equal(np.asarray(array), np.asarray(expected, dtype=float),
+                              equal_nan=True)
+    fields = decode_joint_state(data)
+    assert fields.stamp_ns == stamp_ns and fields.name == name and fields.frame_id == frame
 
 
 @settings(max_examples=500, deadline=None)

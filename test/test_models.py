@@ -44,6 +44,22 @@ def test_state_layout_round_trip_and_joint_state_convention(dimensions, states, 
         assert list(msg.position) == state[:, 0].tolist()
 
 
+@pytest.mark.parametrize("dimensions,states,inputs", [(2, 2, 1), (1, 1, 1), (3, 4, 2)])
+def test_published_bytes_are_the_state_and_batch_messages(dimensions, states, inputs):
+    """What the agents publish (serialized_states) deserializes to state_message/batch_message."""
+    from rclpy.serialization import deserialize_message
+
+    layout = StateLayout(dimensions, states, inputs)
+    rng = np.random.default_rng(inputs + states)
+    parts = [(i, rng.normal(size=(dimensions, states)), rng.normal(size=(dimensions, inputs)))
+             for i in (3, 1)]
+    lone = deserialize_message(protocol.serialized_states(None, 9, parts[:1], layout), JointState)
+    assert lone == protocol.state_message(*parts[0][:1], 9, *parts[0][1:], layout)
+    batch = deserialize_message(protocol.serialized_states("agent_host_1", 9, parts, layout),
+                                JointState)
+    assert batch == protocol.batch_message("agent_host_1", 9, parts, layout)
+
+
 @pytest.mark.parametrize("dimensions,states,inputs", [(2, 2, 1), (1, 1, 1), (2, 3, 1)])
 def test_a_batch_of_a_process_s_agents_decodes_to_each_agent_s_own_state(
         dimensions, states, inputs):

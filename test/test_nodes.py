@@ -5,7 +5,7 @@ import random
 import numpy as np
 import pytest
 import rclpy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from foreign_agent import ForeignAgent
@@ -210,6 +210,7 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
             ready = [s for s in streams if s and (s[0][0] == 0 or len(published) >= s[0][0])]
             stream = rng.choice(ready)
             handlers[type(stream[0][1]).__name__](stream.pop(0)[1])
+        published = [deserialize_message(data, JointState) for data in published]   # as sent
         assert [protocol.nanoseconds(m.header.stamp) for m in published] == stamps
         np.testing.assert_allclose(
             [m.position[0] for m in published], position[:, 0, 0], rtol=1e-12
