@@ -484,16 +484,15 @@ class HostMachine:
 
     def _keep(self, kept: InstantStates, index: int, stamp_ns: int, values: list) -> list:
         """Store one state of an instant the process may need, or say why not."""
-        frame = agent_name(index)
-        held = kept.get(index)
         if index in self.members:   # our own, echoed back by the shared topic, or an impostor
-            if held != values:
-                return self._drop("impostor", f"a state claiming to be {frame} at t={stamp_ns} ns")
+            if kept.get(index) != values:
+                return self._drop("impostor", f"a state claiming to be {agent_name(index)} at "
+                                              f"t={stamp_ns} ns")
             return []
-        if held is not None:
-            same = held == values
+        if kept.have[index]:
+            same = kept.get(index) == values
             return self._drop("duplicate state" if same else "conflicting duplicate",
-                              f"{frame} at t={stamp_ns} ns"
+                              f"{agent_name(index)} at t={stamp_ns} ns"
                               + ("" if same else ": a second sender claims this agent"))
         kept.put(index, values)
         return []
