@@ -4,6 +4,7 @@ Samples per second of the distributed system, next to the reference simulator on
     python benchmarks/distributed_speed.py [--steps 500] [--example2-steps 1000]
                                            [--large-steps 200] [--only 5,10] [--namespaces]
                                            [--transport shm]
+    python benchmarks/distributed_speed.py --baseline DIR [--rounds 4] [--steps 2000]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, Example 2 (N = 100, ten agents per
@@ -20,11 +21,19 @@ into the agents could gain at most. "MB" is the largest
 resident memory of one agent process (VmHWM, read from /proc while it runs); "cores" the CPU
 time of all the run's processes from sample 0, per second of wall time, while all of them ran
 (2.00 would be both cores of the machine: the run is CPU-bound).
+
+``--baseline DIR`` measures only whether a change made the system slower: 10 agents in 11
+processes, from this tree and from DIR (the source tree of another commit, e.g. made with
+`git worktree add DIR <commit>`), each `sample-consensus run` with its own defaults, alternated
+``--rounds`` times so that the machine's drift falls on both alike.
 """
 
 import argparse
 import json
 import os
+import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -219,6 +228,30 @@ def across_namespaces(steps: int) -> None:
     )
 
 
+def alternated(baseline: Path, rounds: int, steps: int) -> None:
+    """Print the rates of 10 agents in 11 processes, this tree's and ``baseline``'s, alternated."""
+    trees = {"this tree": Path(__file__).resolve().parents[1], "baseline": baseline.resolve()}
+    rates: dict[str, list] = {name: [] for name in trees}
+    for round_ in range(rounds):
+        for name, tree in trees.items():
+            with tempfile.TemporaryDirectory() as out:
+                subprocess.run(
+                    [sys.executable, "-m", "sample_consensus.cli", "run",
+                     "config/example2.yaml", "--agents", "10", "--steps", str(steps),
+                     "--out", out],
+                    cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
+                summary = json.loads((Path(out) / "summary.json").read_text())
+            rates[name].append(summary["samples_per_second"])
+        print(f"round {round_ + 1}: " + ", ".join(
+            f"{name} {values[-1]:.1f}" for name, values in rates.items()) + " samples/s",
+            flush=True)
+    this, base = (statistics.median(values) for values in rates.values())
+    pairs = [a / b for a, b in zip(*rates.values())]
+    print(f"median: this tree {this:.1f}, baseline {base:.1f} samples/s; ratio {this / base:.3f} "
+          f"(round by round {min(pairs):.3f} to {max(pairs):.3f})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500)
@@ -232,7 +265,13 @@ def main():
     )
     parser.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
                         help="of the runs and the ceilings (run --transport)")
+    parser.add_argument("--baseline", type=Path,
+                        help="source tree of another commit: alternate 10-agent runs with it")
+    parser.add_argument("--rounds", type=int, default=4, help="of --baseline")
     args = parser.parse_args()
+    if args.baseline:
+        alternated(args.baseline, args.rounds, args.steps)
+        return
     cases = [
         (5, 1, args.steps),
         (10, 1, args.steps),
