@@ -21,10 +21,11 @@ from .errors import InputError
 
 _HEADER = 4
 _LITTLE, _BIG = b"\x00\x01", b"\x00\x00"
-#: The joint names of the messages last read, as their bytes and decoded, by (frame, count,
-#: offset): a process's names are the same every sample (a host of 10 agents sends 20), so they
-#: are compared as bytes instead of decoded string by string. Bounded against senders that vary.
-_NAMES_SEEN: dict[tuple, tuple[bytes, tuple]] = {}
+#: The joint names of the messages last read, as their bytes and decoded, and the layout of
+#: their arrays, by (byte order, frame, count, offset): a process's names are the same every
+#: sample (a host of 10 agents sends 20), so they are compared as bytes instead of decoded string
+#: by string. Bounded against senders that vary.
+_NAMES_SEEN: dict[tuple, list] = {}
 MAX_NAMES_SEEN = 256
 
 
@@ -50,49 +51,47 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     """
     Return the fields of a serialized JointState, or InputError (truncated, not CDR, bad string).
 
-    Written out field by field with few calls: it runs for every state every process takes.
+    It runs for every state every process takes: a sender's names and the lengths of its arrays,
+    the same every sample, are compared as bytes and read in one unpack (``_NAMES_SEEN``).
     """
     data = bytes(data)
     end = len(data)
-    if end < _HEADER + 12 or data[:2] not in (_LITTLE, _BIG):
+    magic = data[:2]
+    if end < _HEADER + 12 or magic not in (_LITTLE, _BIG):
         raise InputError("state: not a plain CDR message, or shorter than a header")
-    order = "<" if data[:2] == _LITTLE else ">"
+    order = "<" if magic == _LITTLE else ">"
     uint32 = _UINT32[order].unpack_from
     sec, nanosec = _STAMP[order].unpack_from(data, _HEADER)
     offset = _HEADER + 8
 
-    def read_string(offset: int) -> tuple[str, int]:
-        offset += -(offset - _HEADER) % 4
-        (length,) = uint32(data, offset)
-        offset += 4
-        if length == 0 or offset + length > end:
-            raise InputError("state: a string without its terminating NUL, or past the end")
-        return data[offset:offset + length - 1].decode("utf-8"), offset + length
-
     try:
-        frame_id, offset = read_string(offset)
+        frame_id, offset = _read_string(data, offset, uint32)
         offset += -(offset - _HEADER) % 4
         (count,) = uint32(data, offset)
         offset += 4
         if count > end:
             raise InputError("state: a sequence longer than the message")
-        key = (frame_id, count, offset)
+        key = (order, frame_id, count, offset)
         seen = _NAMES_SEEN.get(key)
         if seen is not None and data.startswith(seen[0], offset):
             names, offset = list(seen[1]), offset + len(seen[0])
+            arrays = _known_arrays(data, offset, seen[2])
+            if arrays is not None:
+                return JointStateFields(sec, nanosec, frame_id, names, *arrays)
         else:
             start, names = offset, []
             for _ in range(count):
-                name, offset = read_string(offset)
+                name, offset = _read_string(data, offset, uint32)
                 names.append(name)
             if len(_NAMES_SEEN) >= MAX_NAMES_SEEN:
                 _NAMES_SEEN.clear()
-            _NAMES_SEEN[key] = (data[start:offset], tuple(names))
-        arrays = []
+            seen = _NAMES_SEEN[key] = [data[start:offset], tuple(names), None]
+        arrays, counts, start = [], [], offset
         for _ in range(3):  # position, velocity, effort
             offset += -(offset - _HEADER) % 4
             (count,) = uint32(data, offset)
             offset += 4
+            counts.append(count)
             if count:
                 offset += -(offset - _HEADER) % 8
                 if offset + 8 * count > end:
@@ -101,11 +100,52 @@ def decode_joint_state(data: bytes) -> JointStateFields:
                 offset += 8 * count
             else:
                 arrays.append([])
+        seen[2] = (_arrays_struct(order, start, counts), tuple(counts))
     except struct.error:
         raise InputError("state: the message ends inside a field") from None
     except UnicodeDecodeError:
         raise InputError("state: a string that is not UTF-8") from None
     return JointStateFields(sec, nanosec, frame_id, names, *arrays)
+
+
+def _read_string(data: bytes, offset: int, uint32) -> tuple[str, int]:
+    """Read the string that begins at ``offset`` (4-aligned first): (text, offset after it)."""
+    offset += -(offset - _HEADER) % 4
+    (length,) = uint32(data, offset)
+    offset += 4
+    if length == 0 or offset + length > len(data):
+        raise InputError("state: a string without its terminating NUL, or past the end")
+    return data[offset:offset + length - 1].decode("utf-8"), offset + length
+
+
+def _known_arrays(data: bytes, offset: int, shape) -> list | None:
+    """
+    Read position, velocity and effort in one unpack if they have the lengths of ``shape``.
+
+    ``shape`` = (struct, lengths) of the last message of the same frame and names: a process
+    sends the same lengths every sample. None if there is no shape yet, or it does not fit.
+    """
+    if shape is None or len(data) - offset < shape[0].size:
+        return None
+    values = shape[0].unpack_from(data, offset)
+    p, v, e = shape[1]
+    if values[0] != p or values[1 + p] != v or values[2 + p + v] != e:
+        return None
+    return [list(values[1:1 + p]), list(values[2 + p:2 + p + v]), list(values[3 + p + v:])]
+
+
+def _arrays_struct(order: str, offset: int, counts) -> struct.Struct:
+    """The layout of the three sequences of ``counts`` doubles that begin at ``offset``."""
+    layout = order
+    for count in counts:
+        pad = -(offset - _HEADER) % 4
+        layout += f"{pad}xI"
+        offset += pad + 4
+        if count:
+            pad = -(offset - _HEADER) % 8
+            layout += f"{pad}x{count}d"
+            offset += pad + 8 * count
+    return struct.Struct(layout)
 
 
 def encode_joint_state(stamp_ns: int, frame_id: str, names, position, velocity,

@@ -248,6 +248,21 @@ def test_cdr_writer_is_read_by_rclpy_as_the_message_it_encodes(
     assert fields.stamp_ns == stamp_ns and fields.name == name and fields.frame_id == frame
 
 
+def test_cdr_reader_follows_a_sender_whose_array_lengths_change():
+    """One frame and names, the lengths of the arrays changing: each message read as rclpy does."""
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        lengths = rng.integers(0, 4, size=3)
+        msg = JointState(name=["agent_1/x", "agent_1/y"],
+                         position=rng.normal(size=lengths[0]).tolist(),
+                         velocity=rng.normal(size=lengths[1]).tolist(),
+                         effort=rng.normal(size=lengths[2]).tolist())
+        msg.header.frame_id = "agent_host_1"
+        fields = decode_joint_state(serialize_message(msg))
+        assert (fields.position, fields.velocity, fields.effort) == (
+            list(msg.position), list(msg.velocity), list(msg.effort))
+
+
 @settings(max_examples=500, deadline=None)
 @given(st.binary(max_size=120))
 def test_cdr_reader_refuses_garbage_with_an_input_error(data):
