@@ -5,6 +5,7 @@ Samples per second of the distributed system, next to the reference simulator on
                                            [--large-steps 200] [--only 5,10] [--namespaces]
                                            [--transport shm]
     python benchmarks/distributed_speed.py --baseline DIR [--rounds 4] [--steps 2000]
+                                           [--transport shm] [--baseline-args "--transport udp"]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, Example 2 (N = 100, ten agents per
@@ -24,13 +25,15 @@ time of all the run's processes from sample 0, per second of wall time, while al
 
 ``--baseline DIR`` measures only whether a change made the system slower: 10 agents in 11
 processes, from this tree and from DIR (the source tree of another commit, e.g. made with
-`git worktree add DIR <commit>`), each `sample-consensus run` with its own defaults, alternated
-``--rounds`` times so that the machine's drift falls on both alike.
+`git worktree add DIR <commit>`), alternated ``--rounds`` times so that the machine's drift falls
+on both alike. This tree runs with ``--transport``, the baseline with its own defaults and
+``--baseline-args``: a transport named as that commit names it.
 """
 
 import argparse
 import json
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -228,17 +231,19 @@ def across_namespaces(steps: int) -> None:
     )
 
 
-def alternated(baseline: Path, rounds: int, steps: int) -> None:
+def alternated(baseline: Path, rounds: int, steps: int, this_args: list,
+               baseline_args: list) -> None:
     """Print the rates of 10 agents in 11 processes, this tree's and ``baseline``'s, alternated."""
-    trees = {"this tree": Path(__file__).resolve().parents[1], "baseline": baseline.resolve()}
+    trees = {"this tree": (Path(__file__).resolve().parents[1], this_args),
+             "baseline": (baseline.resolve(), baseline_args)}
     rates: dict[str, list] = {name: [] for name in trees}
     for round_ in range(rounds):
-        for name, tree in trees.items():
+        for name, (tree, extra) in trees.items():
             with tempfile.TemporaryDirectory() as out:
                 subprocess.run(
                     [sys.executable, "-m", "sample_consensus.cli", "run",
                      "config/example2.yaml", "--agents", "10", "--steps", str(steps),
-                     "--out", out],
+                     "--out", out, *extra],
                     cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True,
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
                 summary = json.loads((Path(out) / "summary.json").read_text())
@@ -268,9 +273,12 @@ def main():
     parser.add_argument("--baseline", type=Path,
                         help="source tree of another commit: alternate 10-agent runs with it")
     parser.add_argument("--rounds", type=int, default=4, help="of --baseline")
+    parser.add_argument("--baseline-args", default="",
+                        help="more options of the baseline's runs, e.g. its transport")
     args = parser.parse_args()
     if args.baseline:
-        alternated(args.baseline, args.rounds, args.steps)
+        alternated(args.baseline, args.rounds, args.steps, ["--transport", args.transport],
+                   shlex.split(args.baseline_args))
         return
     cases = [
         (5, 1, args.steps),
