@@ -175,12 +175,14 @@ def encode_joint_state(stamp_ns: int, frame_id: str, names, position, velocity,
 @functools.lru_cache(maxsize=MAX_NAMES_SEEN)
 def _names_block(frame_id: str, names: tuple) -> bytes:
     """Encode the frame and the names, from just after the stamp (4-aligned there)."""
-    out = bytearray()
-    for index, text in enumerate((frame_id, None, *names)):
-        out += bytes(-len(out) % 4)
-        if text is None:   # the names' count, between the frame and the names
-            out += _UINT32["<"].pack(len(names))
-            continue
-        encoded = text.encode("utf-8") + b"\x00"
-        out += _UINT32["<"].pack(len(encoded)) + encoded
+    out = bytearray(_string(frame_id))
+    out += bytes(-len(out) % 4) + _UINT32["<"].pack(len(names))
+    for name in names:
+        out += bytes(-len(out) % 4) + _string(name)
     return bytes(out)
+
+
+def _string(text: str) -> bytes:
+    """A CDR string: its length with the NUL, its UTF-8 bytes, the NUL."""
+    encoded = text.encode("utf-8") + b"\x00"
+    return _UINT32["<"].pack(len(encoded)) + encoded
