@@ -135,7 +135,7 @@ def _known_arrays(data: bytes, offset: int, shape) -> list | None:
 
 
 def _arrays_struct(order: str, offset: int, counts) -> struct.Struct:
-    """The layout of the three sequences of ``counts`` doubles that begin at ``offset``."""
+    """Return the layout of the three sequences of ``counts`` doubles that begin at ``offset``."""
     layout = order
     for count in counts:
         pad = -(offset - _HEADER) % 4
@@ -183,6 +183,6 @@ def _names_block(frame_id: str, names: tuple) -> bytes:
 
 
 def _string(text: str) -> bytes:
-    """A CDR string: its length with the NUL, its UTF-8 bytes, the NUL."""
+    """Encode a CDR string: its length with the NUL, its UTF-8 bytes, the NUL."""
     encoded = text.encode("utf-8") + b"\x00"
     return _UINT32["<"].pack(len(encoded)) + encoded
