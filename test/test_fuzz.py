@@ -171,29 +171,16 @@ def test_a_fuzzed_agent_state_example_is_refused_clearly():
         raise AssertionError("a NaN state was accepted")
 
 
-names = st.lists(
-    st.text(
-        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
-        max_size=6,
-    ),
-    max_size=4,
-)
+#: strings a CDR string can hold (no NUL, no lone surrogate)
+cdr_text = st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00")
+frames = st.text(alphabet=cdr_text, max_size=12)
+names = st.lists(st.text(alphabet=cdr_text, max_size=6), max_size=4)
 any_floats = st.lists(st.floats(allow_nan=False), max_size=5)
 
 
 @settings(max_examples=300, deadline=None)
-@given(
-    st.text(
-        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
-        max_size=12,
-    ),
-    names,
-    any_floats,
-    any_floats,
-    any_floats,
-    st.integers(-(2**31), 2**31 - 1),
-    st.integers(0, 2**32 - 1),
-)
+@given(frames, names, any_floats, any_floats, any_floats, st.integers(-(2**31), 2**31 - 1),
+       st.integers(0, 2**32 - 1))
 def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
     frame, name, position, velocity, effort, sec, nanosec
 ):
@@ -221,17 +208,8 @@ def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
 
 
 @settings(max_examples=300, deadline=None)
-@given(
-    st.text(
-        alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
-        max_size=12,
-    ),
-    names,
-    any_floats,
-    any_floats,
-    any_floats,
-    st.integers(0, (2**31 - 1) * 10**9 + 999_999_999),
-)
+@given(frames, names, any_floats, any_floats, any_floats,
+       st.integers(0, (2**31 - 1) * 10**9 + 999_999_999))
 def test_cdr_writer_is_read_by_rclpy_as_the_message_it_encodes(
     frame, name, position, velocity, effort, stamp_ns
 ):
