@@ -204,8 +204,18 @@ class SupervisorNode(Node):
         np.savez_compressed(out / "trajectories.npz", **self.trajectories())
 
     def destroy_node(self):
+        from rclpy.duration import Duration
+
         self._apply(self.machine.interrupt(self.seconds()))
+        # The last run status tells the agents to end: a writer destroyed before every reader has
+        # it loses it for good if its datagram was dropped (an agent then waited, and failed).
+        self.run_publisher.wait_for_all_acked(Duration(seconds=FINAL_STATUS_WAIT))
         return super().destroy_node()
+
+
+#: s the supervisor waits at its end for every reader to acknowledge its last run status (a dead
+#: agent's reader never does); under the shutdown watchdog's SHUTDOWN_TIMEOUT.
+FINAL_STATUS_WAIT = 2.0
 
 
 def main(argv=None) -> int:
