@@ -192,9 +192,7 @@ class SupervisorNode(Node):
         except InputError as error:
             self._apply(self.machine.on_malformed_state(str(error)))
             return
-        now = self.seconds()
-        for index, values in states:
-            self._apply(self.machine.on_state(index, stamp_ns, values, now))
+        self._apply(self.machine.on_states(stamp_ns, states, self.seconds()))
 
     # --- outputs ------------------------------------------------------------------------------
 

@@ -20,7 +20,8 @@ from sample_consensus.topology import laplacian
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.lockstep import (HEARTBEAT_PERIOD, MAX_AWAKE_GAP, RUN_STATUS_PERIOD,
-                                       AwakeClock, Level, Phase)
+                                       AwakeClock, Level, Phase, PublishSample)
+from sample_consensus.schedule import initial_model_state
 from sample_consensus.simulate import simulate
 
 TIMEOUT = 1.0
@@ -165,6 +166,22 @@ def test_a_process_reads_its_own_echo_whenever_it_comes_and_counts_nothing():
     assert record.ended["outcome"] == "finished", record.ended["reason"]
     assert net.hosts[0].dropped == {} and record.ended["dropped_messages"] == {}
     assert_inputs_match_reference(config, record)
+
+
+def test_a_message_of_several_states_completes_the_sample_once_and_refuses_only_its_duplicate():
+    """The supervisor takes a process's message at once: one completion, per-state refusals."""
+    config = team(agents=4, steps=3)
+    net = network(config, [[0, 1], [2, 3]])
+    net.run(net.in_order, until=lambda: net.record.samples)
+    supervisor, first = net.supervisor, net.record.samples[0]
+    values = [state.ravel().tolist() for state in initial_model_state(config, 2)]
+    assert supervisor.on_states(first.stamp_ns, [(0, values[0]), (1, values[1])], 1.0) == []
+    actions = supervisor.on_states(first.stamp_ns, [(1, values[1]), (2, values[2]),
+                                                    (3, values[3])], 1.0)
+    samples = [action for action in actions if isinstance(action, PublishSample)]
+    assert [sample.k for sample in samples] == [1]
+    assert supervisor.dropped == {"duplicate state": 1}
+    np.testing.assert_array_equal(supervisor.position[0], initial_model_state(config, 2)[..., 0])
 
 
 @settings(

@@ -116,6 +116,8 @@ class SupervisorMachine:
         # topic -> checks in a row with a nameless publisher
         self._unnamed_checks: dict[str, int] = {}
         self.k = -1                                          # last sample published
+        self._received = np.zeros(n, dtype=bool)     # whose state of sample k is in
+        self._awaited = n                            # team members whose state of k is not
         self.topology_id = -1                                # last topology published
         self.in_force: np.ndarray | None = None
         self.phase = Phase.WAITING
@@ -274,23 +276,38 @@ class SupervisorMachine:
         return self._drop(cause, detail) if self.phase == Phase.RUNNING else []
 
     def on_state(self, index: int, stamp_ns: int, values: list, now: float) -> list:
+        return self.on_states(stamp_ns, [(index, values)], now)
+
+    def on_states(self, stamp_ns: int, states: list, now: float) -> list:
+        """
+        Take the states of one message, [(agent index, flat values)], all stamped ``stamp_ns``.
+
+        Each is kept if it is a team member's first of the current sample, refused otherwise;
+        the sample completes once, when the last member's is in.
+        """
         if self.phase != Phase.RUNNING:
             return []
-        self._heard_agent(index)
-        k = self.k
-        frame = agent_name(index)
-        if stamp_ns != self.stamps_ns[k]:
-            return self._drop("state not of the current sample", f"{frame} at t={stamp_ns} ns")
-        if not self.active[index]:
-            return self._drop("state of a dropped agent", f"{frame} at t={stamp_ns} ns")
-        if not np.isnan(self.state[k, index, 0, 0]):
-            same = self.state[k, index].ravel().tolist() == values
-            return self._drop(
-                "duplicate state" if same else "conflicting duplicate",
-                f"{frame} at t={stamp_ns} ns",
-            )
-        self.state[k, index] = self.layout.array(values)
-        return self._sample_complete(k, now) if self._complete(k) else []
+        k, actions, kept = self.k, [], False
+        for index, values in states:
+            self._heard_agent(index)
+            if stamp_ns != self.stamps_ns[k]:
+                actions += self._drop("state not of the current sample",
+                                      f"{agent_name(index)} at t={stamp_ns} ns")
+            elif not self.active[index]:
+                actions += self._drop("state of a dropped agent",
+                                      f"{agent_name(index)} at t={stamp_ns} ns")
+            elif self._received[index]:
+                same = self.state[k, index].ravel().tolist() == values
+                actions += self._drop("duplicate state" if same else "conflicting duplicate",
+                                      f"{agent_name(index)} at t={stamp_ns} ns")
+            else:
+                self.state[k, index] = self.layout.array(values)
+                self._received[index] = True
+                self._awaited -= 1
+                kept = True
+        if kept and self._complete():
+            actions += self._sample_complete(k, now)
+        return actions
 
     def interrupt(self, now: float) -> list:
         """Ctrl-C or SIGTERM: keep what the run produced, marked as interrupted."""
@@ -389,11 +406,18 @@ class SupervisorMachine:
                     return actions
             actions += self._publish_topology(weights, stamp_ns)
         self.k = k
+        self._await_team()
         self._published_wall, self._published_awake = now, self.clock.awake
         return actions + [PublishSample(k, stamp_ns, self.topology_id)]
 
-    def _complete(self, k: int) -> bool:
-        return not np.isnan(self.state[k, self.active, 0, 0]).any()
+    def _complete(self) -> bool:
+        """Whether every team member's state of the current sample is in."""
+        return self._awaited == 0
+
+    def _await_team(self) -> None:
+        """Count the team members whose state of the current sample is still to come."""
+        self._received = ~np.isnan(self.state[self.k, :, 0, 0])
+        self._awaited = int(np.count_nonzero(self.active & ~self._received))
 
     def _sample_complete(self, k: int, now: float) -> list:
         team = self.active
@@ -425,7 +449,7 @@ class SupervisorMachine:
 
     def _maybe_publish_next(self, now: float) -> list:
         k = self.k
-        if k < 0 or not self._complete(k) or len(self.disagreement) <= k:
+        if k < 0 or not self._complete() or len(self.disagreement) <= k:
             return []
         if (
             self.paced
@@ -448,7 +472,7 @@ class SupervisorMachine:
         all it judges nobody: its reception, not the whole team, has stalled.
         """
         k = self.k
-        if k < 0 or self._complete(k):
+        if k < 0 or self._complete():
             return []
         awake = self.clock.awake
         waited = awake - self._published_awake
@@ -492,6 +516,7 @@ class SupervisorMachine:
                 now, f"lost {names} at sample {k}: no state within {self.agent_timeout:.1f} s"
             )
         self.active[lost] = False
+        self._await_team()
         actions = [Log("warning", f"lost {names} at sample {k}; dropping from the team")]
         if self.active.sum() < 2:
             return actions + self._abort(
@@ -504,7 +529,7 @@ class SupervisorMachine:
         actions += self._publish_topology(weights, int(self.stamps_ns[k]))
         self._published_wall, self._published_awake = now, awake
         actions.append(PublishSample(k, int(self.stamps_ns[k]), self.topology_id))
-        return actions + (self._sample_complete(k, now) if self._complete(k) else [])
+        return actions + (self._sample_complete(k, now) if self._complete() else [])
 
     def _flood(self, k: int, now: float) -> list | None:
         """
