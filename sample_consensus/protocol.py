@@ -63,9 +63,10 @@ from .lockstep import (
     Level,
     Report,
     RunStatus,
+    agent_index,
     agent_name,
 )
-from .state_layout import StateLayout, agent_parts
+from .state_layout import StateLayout, batch_owners
 
 SAMPLE_FIELDS = "k,stamp_ns,topology_id"
 
@@ -274,14 +275,21 @@ def _checked_states(frame: str, stamp_ns: int, names, position, velocity, agents
                     layout: StateLayout) -> tuple[int, list]:
     if stamp_ns < 0:
         raise InputError(f"state from {frame[:40]}: negative stamp")
-    parts = agent_parts(frame, names, position, velocity, (), agents, layout)
-    states = []
-    for index, p, v, _ in parts:
-        try:
-            states.append((index, layout.decode(p, v)))
-        except InputError as error:
-            raise InputError(f"state from {agent_name(index)}: {error}") from None
-    return stamp_ns, states
+    index = agent_index(frame, agents)
+    if index is not None:   # a lone agent's message
+        return stamp_ns, [(index, _decoded(frame, layout, position, velocity))]
+    owners = batch_owners(frame, names, (position, velocity), agents, layout)
+    values = _decoded(frame, layout, position, velocity, len(names))   # every agent's at once
+    per_joint = layout.values_per_joint
+    return stamp_ns, [(index, values[block.start * per_joint:block.stop * per_joint])
+                      for index, block in owners]
+
+
+def _decoded(frame: str, layout: StateLayout, position, velocity, joints=None) -> list:
+    try:
+        return layout.decode(position, velocity, joints)
+    except InputError as error:
+        raise InputError(f"state from {frame[:40]}: {error}") from None
 
 
 class LogLimiter:

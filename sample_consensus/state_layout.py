@@ -69,27 +69,36 @@ class StateLayout:
         velocity = [float(v) for v in state[:, 1]] if self.states == 2 else []
         return [float(v) for v in state[:, 0]], velocity, [float(v) for v in held_input[:, 0]]
 
-    def decode(self, position, velocity) -> list[float]:
-        """
-        Return the flat state, or InputError saying what does not fit.
+    @property
+    def values_per_joint(self) -> int:
+        """How many values of a decoded state one joint carries."""
+        return self.states if self.per_axis else 1
 
-        Runs for every state every agent receives, so it works on plain floats.
+    def decode(self, position, velocity, joints: int | None = None) -> list[float]:
+        """
+        Return the flat state of ``joints`` joints in a row, or InputError saying what is wrong.
+
+        One agent's joints by default; all the joints of a process's message at once, since each
+        agent's joints are contiguous. Runs for every state message every process receives, so it
+        works on plain floats.
         """
         position, velocity = list(position), list(velocity)
+        if joints is None:
+            joints = self.dimensions if self.per_axis else self.size
         if self.per_axis:
-            expected = self.dimensions if self.states == 2 else 0
-            if len(position) != self.dimensions or len(velocity) != expected:
+            expected = joints if self.states == 2 else 0
+            if len(position) != joints or len(velocity) != expected:
                 raise InputError(f"{len(position)} positions and {len(velocity)} velocities, "
-                                 f"expected {self.dimensions} and {expected}")
+                                 f"expected {joints} and {expected}")
             values = (
                 position
                 if self.states == 1
                 else [v for pair in zip(position, velocity) for v in pair]
             )
         else:
-            if len(position) != self.size or velocity:
+            if len(position) != joints or velocity:
                 raise InputError(f"{len(position)} state values and {len(velocity)} velocities, "
-                                 f"expected {self.size} and 0")
+                                 f"expected {joints} and 0")
             values = position
         if not all(map(math.isfinite, values)):
             raise InputError("state values must be finite")
@@ -111,19 +120,27 @@ def agent_parts(frame: str, names, position, velocity, effort, agents: int,
     index = agent_index(frame, agents)
     if index is not None:
         return [(index, list(position), list(velocity), list(effort))]
+    return [(index, list(position[block]), list(velocity[block]), list(effort[block]))
+            for index, block in batch_owners(frame, names, (position, velocity, effort), agents,
+                                             layout)]
+
+
+def batch_owners(frame: str, names, arrays, agents: int, layout: StateLayout) -> tuple:
+    """
+    Return ((agent index, slice of its joints), ...) of a process's message, or InputError.
+
+    ``arrays`` are its position, velocity (and effort): each empty or one value per joint.
+    """
     joints = layout.joint_names()
     count = len(names)
     if count == 0 or count % len(joints) or count > agents * len(joints):
         raise InputError(f"state: frame_id {frame[:40]!r} is not an agent of a team of {agents}, "
                          f"nor are its {count} joints {len(joints)} for each of some agents")
-    for name, values in (("position", position), ("velocity", velocity), ("effort", effort)):
+    for name, values in zip(("position", "velocity", "effort"), arrays):
         if len(values) not in (0, count):
             raise InputError(f"state from {frame[:40]}: {len(values)} values of {name} for "
                              f"{count} joints")
-    parts = []
-    for index, block in _owners(frame[:40], tuple(names), agents, layout):
-        parts.append((index, list(position[block]), list(velocity[block]), list(effort[block])))
-    return parts
+    return _owners(frame[:40], tuple(names), agents, layout)
 
 
 @functools.lru_cache(maxsize=256)

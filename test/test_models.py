@@ -78,6 +78,16 @@ def test_a_batch_of_a_process_s_agents_decodes_to_each_agent_s_own_state(
     assert protocol.decode_states(batch, 5, layout) == (7, [states for _, [states] in lone])
 
 
+def test_a_batch_with_one_agent_s_value_not_finite_is_refused_whole_naming_its_process():
+    """A process's message is checked at once: one bad value refuses every agent's state in it."""
+    layout = StateLayout(2, 2, 1)
+    parts = [(i, np.ones((2, 2)), np.zeros((2, 1))) for i in (0, 1, 2)]
+    batch = protocol.batch_message("agent_host_0", 7, parts, layout)
+    batch.velocity[3] = float("inf")   # agent 1's y
+    with pytest.raises(InputError, match="state from agent_host_0: state values must be finite"):
+        protocol.decode_states(batch, 3, layout)
+
+
 @pytest.mark.parametrize("names, why", [
     (["agent_1/x", "agent_1/y", "agent_1/x", "agent_1/y"], "once"),
     (["agent_1/y", "agent_1/x"], "of one agent"),

@@ -476,8 +476,11 @@ class HostMachine:
                 "state ahead of the lockstep",
                 f"{agent_name(index)} at sample {k}, this process at {last}")]
         kept = self.states.of(stamp_ns)
+        before = kept.count
         for index, values in states:
             actions += self._keep(kept, index, stamp_ns, values)
+        if kept.count == before:
+            return actions   # nothing new (our own echo, a duplicate): nobody can go on
         for agent in running:
             actions += agent.on_states_of(stamp_ns)
         return actions
