@@ -6,6 +6,7 @@ Samples per second of the distributed system, next to the reference simulator on
                                            [--transport shm]
     python benchmarks/distributed_speed.py --baseline DIR [--rounds 4] [--steps 2000]
                                            [--transport shm] [--baseline-args "--transport udp"]
+                                           [--team 100,10]
 
 Each row is one launcher run (supervisor + agent processes, lockstep, on this host, a domain of
 its own): N = 5, 10, 20 agents with one process each, Example 2 (N = 100, ten agents per
@@ -24,10 +25,11 @@ time of all the run's processes from sample 0, per second of wall time, while al
 (2.00 would be both cores of the machine: the run is CPU-bound).
 
 ``--baseline DIR`` measures only whether a change made the system slower: 10 agents in 11
-processes, from this tree and from DIR (the source tree of another commit, e.g. made with
-`git worktree add DIR <commit>`), alternated ``--rounds`` times so that the machine's drift falls
-on both alike. This tree runs with ``--transport``, the baseline with its own defaults and
-``--baseline-args``: a transport named as that commit names it.
+processes (``--team 100,10``: Example 2's 100 agents, 10 a process), from this tree and from DIR
+(the source tree of another commit, e.g. made with `git worktree add DIR <commit>`), alternated
+``--rounds`` times so that the machine's drift falls on both alike. This tree runs with
+``--transport``, the baseline with its own defaults and ``--baseline-args``: a transport named as
+that commit names it.
 """
 
 import argparse
@@ -232,8 +234,8 @@ def across_namespaces(steps: int) -> None:
 
 
 def alternated(baseline: Path, rounds: int, steps: int, this_args: list,
-               baseline_args: list) -> None:
-    """Print the rates of 10 agents in 11 processes, this tree's and ``baseline``'s, alternated."""
+               baseline_args: list, agents: int = 10, per_process: int = 1) -> None:
+    """Print the rates of a team, this tree's and ``baseline``'s, alternated ``rounds`` times."""
     trees = {"this tree": (Path(__file__).resolve().parents[1], this_args),
              "baseline": (baseline.resolve(), baseline_args)}
     rates: dict[str, list] = {name: [] for name in trees}
@@ -242,8 +244,8 @@ def alternated(baseline: Path, rounds: int, steps: int, this_args: list,
             with tempfile.TemporaryDirectory() as out:
                 subprocess.run(
                     [sys.executable, "-m", "sample_consensus.cli", "run",
-                     "config/example2.yaml", "--agents", "10", "--steps", str(steps),
-                     "--out", out, *extra],
+                     "config/example2.yaml", "--agents", str(agents), "--agents-per-process",
+                     str(per_process), "--steps", str(steps), "--out", out, *extra],
                     cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True,
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
                 summary = json.loads((Path(out) / "summary.json").read_text())
@@ -275,10 +277,12 @@ def main():
     parser.add_argument("--rounds", type=int, default=4, help="of --baseline")
     parser.add_argument("--baseline-args", default="",
                         help="more options of the baseline's runs, e.g. its transport")
+    parser.add_argument("--team", default="10,1", help="of --baseline: agents,agents per process")
     args = parser.parse_args()
     if args.baseline:
+        agents, per_process = (int(v) for v in args.team.split(","))
         alternated(args.baseline, args.rounds, args.steps, ["--transport", args.transport],
-                   shlex.split(args.baseline_args))
+                   shlex.split(args.baseline_args), agents, per_process)
         return
     cases = [
         (5, 1, args.steps),
