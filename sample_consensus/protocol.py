@@ -223,9 +223,10 @@ def serialized_states(host: str | None, stamp_ns: int, parts, layout: StateLayou
 
     What the agents publish: the same message, serialized without a message object.
     """
-    fields = (_lone_fields(*parts[0], layout) if host is None
-              else _batch_fields(host, parts, layout))
-    return encode_joint_state(stamp_ns, *fields)
+    if host is None:
+        (part,) = parts   # a lone agent's message holds its own state only
+        return encode_joint_state(stamp_ns, *_lone_fields(*part, layout))
+    return encode_joint_state(stamp_ns, *_batch_fields(host, parts, layout))
 
 
 def _lone_fields(index: int, state: np.ndarray, held_input: np.ndarray, layout: StateLayout):
