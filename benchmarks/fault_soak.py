@@ -82,7 +82,7 @@ def follows_the_law(bag: Path, config, team: list[int]) -> bool:
             ):
                 return False
             if not any(
-                np.array_equal(law.input(laplacian(topologies[t])[i:i + 1], team_now)[0], u)
+                np.array_equal(law.input(laplacian(topologies[t]), team_now)[i], u)
                 for t in allowed
             ):
                 return False

@@ -27,13 +27,6 @@ def laplacian(weights: np.ndarray) -> np.ndarray:
     return result
 
 
-def laplacian_row(weights: np.ndarray, index: int) -> np.ndarray:
-    """Row ``index`` of L = D - W, without the whole matrix (an agent needs its own row only)."""
-    row = -weights[index]
-    row[index] += weights[index].sum()
-    return row
-
-
 def nonzero_spectrum(weights: np.ndarray) -> np.ndarray:
     """Laplacian eigenvalues lambda_2 <= ... <= lambda_N (the zero eigenvalue dropped)."""
     return np.linalg.eigvalsh(laplacian(weights))[..., 1:]

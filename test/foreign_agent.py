@@ -141,17 +141,16 @@ class ForeignAgent(Node):
             weights = self.topologies.get(f"topology/{topology}")
             if weights is None:
                 return
-            row = -weights[self.index].copy()
-            row[self.index] += weights[self.index].sum()
+            laplacian = np.diag(weights.sum(axis=1)) - weights
             have = self.states.get(stamp, {})
-            neighbours = [j for j in np.flatnonzero(row) if j != self.index]
+            neighbours = [j for j in np.flatnonzero(laplacian[self.index]) if j != self.index]
             if any(j not in have for j in neighbours):
                 return
             z = np.zeros((self.config["agents"], self.config["dimensions"]))
             z[self.index] = self.gain[0] * self.position + self.gain[1] * self.velocity
             for j in neighbours:
                 z[j] = self.gain[0] * have[j][0] + self.gain[1] * have[j][1]
-            self.held = -(row[None, :] @ z)[0]
+            self.held = -(laplacian @ z)[self.index]
             self.current = None
             self.states = {t: s for t, s in self.states.items() if t > stamp}
 

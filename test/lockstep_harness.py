@@ -363,10 +363,8 @@ def reference_states(config, record: Record) -> dict[int, np.ndarray]:
         if k + 1 not in stamps:
             break
         h = seconds(stamps[k + 1] - stamps[k])
-        inputs = [
-            law.input(
-                laplacian(record.topologies[used.get((i, k), ids[k][-1])])[i:i + 1], states
-            )[0]
+        inputs = [   # row i of the whole product, as the agents and the simulator compute it
+            law.input(laplacian(record.topologies[used.get((i, k), ids[k][-1])]), states)[i]
             for i in range(config.agents)
         ]
         states = np.stack([law.step(states[i], inputs[i], h) for i in range(config.agents)])
@@ -395,8 +393,8 @@ def assert_inputs_match_reference(config, record: Record, alive=None) -> None:
             f"agent {held.agent_id} computed u_{held.k} with topology {held.topology_id}, not one "
             f"issued for sample {held.k} ({ids[held.k]}) nor a re-issue of the next"
         )
-        rows = laplacian(record.topologies[held.topology_id])
-        expected = law.input(rows[held.agent_id:held.agent_id + 1], states[held.k])[0]
+        expected = law.input(laplacian(record.topologies[held.topology_id]),
+                             states[held.k])[held.agent_id]
         assert np.array_equal(
             held.held_input, expected
         ), f"agent {held.agent_id}: u_{held.k} off the reference"

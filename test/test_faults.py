@@ -40,8 +40,8 @@ def matches_simulator(supervisor, config):
     gain, transform = controller(config.region)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     got = supervisor.trajectories()
-    np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(got["position"], expected.position)
+    np.testing.assert_array_equal(got["velocity"], expected.velocity)
 
 
 def joint_state(index, stamp_ns, position, velocity):
@@ -331,7 +331,7 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
         assert summary["team"] == list(range(6))
         got = np.load(out / "trajectories.npz")
         expected = _reference(config)
-        np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(got["position"], expected.position)
         assert processes_mentioning(str(tmp_path)) == []
     finally:
         end(launcher, str(tmp_path))

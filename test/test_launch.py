@@ -35,8 +35,8 @@ def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
         np.testing.assert_array_equal(distributed[key], in_process[key])  # bit for bit
     gain, transform = controller(config.region)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
-    np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(distributed["position"], expected.position)
+    np.testing.assert_array_equal(distributed["velocity"], expected.velocity)
 
 
 def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_path):
@@ -56,8 +56,8 @@ def test_every_agent_in_its_own_namespace_under_another_name_joins_its_team(tmp_
     distributed = np.load(tmp_path / "trajectories.npz")
     gain, transform = controller(config.region)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
-    np.testing.assert_allclose(distributed["position"], expected.position, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(distributed["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(distributed["position"], expected.position)
+    np.testing.assert_array_equal(distributed["velocity"], expected.velocity)
     assert summary["agent_nodes"] == {
         f"agent_{i}": f"/robot_{i}/consensus_agent" for i in range(4)
     }

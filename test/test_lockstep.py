@@ -94,9 +94,8 @@ def test_the_in_order_reference_is_the_simulator():
     states = reference_states(config, record)
     position = np.array([states[k][..., 0] for k in range(config.steps + 1)])
     velocity = np.array([states[k][..., 1] for k in range(config.steps + 1)])
-    # the simulator's batched Laplacian product rounds differently in the last bit
-    np.testing.assert_allclose(position, expected.position[0], rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(velocity, expected.velocity[0], rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(position, expected.position[0])   # the same sums, in order
+    np.testing.assert_array_equal(velocity, expected.velocity[0])
     assert_inputs_match_reference(config, record)
 
 
@@ -368,9 +367,9 @@ def test_every_delivery_order_at_an_agent_of_three_over_four_samples(agent):
                 assert np.array_equal(action.state, states[k][agent])
                 published.add(k)
             elif isinstance(action, HoldInput):
-                rows = laplacian(record.topologies[action.topology_id])
                 assert action.topology_id == issued_for[action.k]
-                expected = law.input(rows[agent:agent + 1], states[action.k])[0]
+                expected = law.input(laplacian(record.topologies[action.topology_id]),
+                                     states[action.k])[agent]
                 assert np.array_equal(action.held_input, expected)
         return published
 

@@ -105,8 +105,8 @@ def test_three_hosts_reproduce_the_reference_simulator(tmp_path):
     gain, transform = controller(config.region)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True)
     data = np.load(tmp_path / "host0" / "trajectories.npz")
-    np.testing.assert_allclose(data["position"], expected.position, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(data["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(data["position"], expected.position)
+    np.testing.assert_array_equal(data["velocity"], expected.velocity)
     assert processes_mentioning(str(tmp_path)) == []
 
 

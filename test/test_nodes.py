@@ -28,8 +28,8 @@ def assert_matches_simulator(supervisor, config):
     expected = reference(config)
     got = supervisor.trajectories()
     assert got["position"].shape == expected.position.shape
-    np.testing.assert_allclose(got["position"], expected.position, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(got["position"], expected.position)
+    np.testing.assert_array_equal(got["velocity"], expected.velocity)
     np.testing.assert_array_equal(got["h"], expected.h)
     np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
 
@@ -67,8 +67,8 @@ def test_a_team_of_hosts_of_one_three_and_six_agents_equals_the_simulator():
     """
     A lone agent's states travel as its own message, the others' as one message per host.
 
-    Every reader takes both kinds. Equal to rounding, not to the bit: the simulator multiplies by
-    the Laplacian (numpy's order of summation), an agent sums its neighbours' terms itself.
+    Every reader takes both kinds. Equal to the bit: the simulator and each agent add their
+    neighbours' terms in the same order (dynamics.laplacian_sum).
     """
     config = from_mapping(dict(agents=10, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=12.0,
                                switch_every=3, steps=60, seed=5))
@@ -90,8 +90,8 @@ def test_a_team_of_hosts_of_one_three_and_six_agents_equals_the_simulator():
     assert len(frames) <= 3 * (config.steps + 1)
     expected = reference(config)
     got = supervisor.trajectories()
-    np.testing.assert_allclose(got["position"], expected.position, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(got["velocity"], expected.velocity, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(got["position"], expected.position)
+    np.testing.assert_array_equal(got["velocity"], expected.velocity)
     np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
 
 
@@ -212,12 +212,8 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
             handlers[type(stream[0][1]).__name__](stream.pop(0)[1])
         published = [deserialize_message(data, JointState) for data in published]   # as sent
         assert [protocol.nanoseconds(m.header.stamp) for m in published] == stamps
-        np.testing.assert_allclose(
-            [m.position[0] for m in published], position[:, 0, 0], rtol=1e-12
-        )
-        np.testing.assert_allclose(
-            [m.velocity[0] for m in published], velocity[:, 0, 0], rtol=1e-12
-        )
+        np.testing.assert_array_equal([m.position[0] for m in published], position[:, 0, 0])
+        np.testing.assert_array_equal([m.velocity[0] for m in published], velocity[:, 0, 0])
         assert agent.dropped == {}
     finally:
         agent.destroy_node()

@@ -8,8 +8,6 @@ from hypothesis import strategies as st
 from sample_consensus.design import Region
 from sample_consensus.errors import InputError
 from sample_consensus.topology import (
-    laplacian,
-    laplacian_row,
     load_topology_file,
     nonzero_spectrum,
     random_topologies,
@@ -23,20 +21,6 @@ RING = np.array([[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]], dtype=
 
 def test_valid_ring_returns_its_spectrum():
     np.testing.assert_allclose(validate_topology(RING, REGION), [2, 2, 4])
-
-
-@settings(max_examples=50, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), agents=st.integers(2, 60))
-def test_an_agents_laplacian_row_is_that_row_of_the_laplacian_bit_for_bit(seed, agents):
-    """Weights of any size, sparse, a nonzero diagonal too: the row an agent computes alone."""
-    rng = np.random.default_rng(seed)
-    weights = rng.random((agents, agents)) * 10.0 ** rng.integers(-8, 8, (agents, agents))
-    weights[rng.random((agents, agents)) < 0.5] = 0.0
-    before = weights.copy()
-    full = laplacian(weights)
-    for i in range(agents):
-        assert np.array_equal(laplacian_row(weights, i), full[i])
-    assert np.array_equal(weights, before)
 
 
 def _with(matrix, i, j, value, symmetric=True):

@@ -25,7 +25,7 @@ from ..dynamics import seconds
 from ..errors import InputError
 from ..schedule import draw_schedule, initial_model_state
 from ..state_layout import StateLayout
-from ..topology import laplacian_row, validate_team_topology
+from ..topology import laplacian, validate_team_topology
 from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, RUN_STATUS_TOPIC,
                SAMPLE_TOPIC, SUPERVISOR_TIMEOUT, TOPOLOGY_WAIT, AwakeClock, Drop, HoldInput,
                Level, Phase, PublishState, Report, agent_name)
@@ -49,6 +49,7 @@ class InstantStates:
         self.values = np.zeros((agents, size))
         self.have = np.zeros(agents, dtype=bool)
         self.count = 0
+        self._inputs: dict[int, tuple] = {}   # topology id -> (count, inputs of that count)
 
     def get(self, index: int) -> list | None:
         return self.values[index].tolist() if self.have[index] else None
@@ -61,6 +62,21 @@ class InstantStates:
     def holds(self, indices: np.ndarray) -> bool:
         """Whether the states of all ``indices`` are in (counted first: most often short)."""
         return self.count >= indices.size and bool(self.have[indices].all())
+
+    def inputs(self, topology_id: int, team_laplacian: np.ndarray, law, shape) -> np.ndarray:
+        """
+        Return u of every agent under a topology, from the states in: (agents, dimensions, m).
+
+        The simulator's arithmetic: the whole Laplacian times every state (zero where none came:
+        L_ij = 0 there for each agent whose neighbours are in), so row i has the simulator's bits;
+        a row alone would be summed in another order. Kept until another state comes, so the
+        agents of a process that go on together share one product.
+        """
+        cached = self._inputs.get(topology_id)
+        if cached is None or cached[0] != self.count:
+            cached = self._inputs[topology_id] = (
+                self.count, law.input(team_laplacian, self.values.reshape(-1, *shape)))
+        return cached[1]
 
 
 class StateBuffer(dict):
@@ -116,7 +132,8 @@ class AgentMachine:
         self.pending_samples: deque[tuple[int, int, int]] = deque()
         self.current: tuple[int, int, int] | None = None  # sample whose input is not computed yet
         self.taken: tuple[int, int, int] | None = None  # the last sample whose input was computed
-        self.rows: dict[int, tuple] = {}                     # topology id -> (own row, neighbours)
+        #: topology id -> (own Laplacian row (1, N), neighbours, the whole Laplacian)
+        self.rows: dict[int, tuple] = {}
         #: the process's buffer (HostMachine's), shared by its agents
         self.neighbour_states = states
         self.dropped: dict[str, int] = {}
@@ -253,18 +270,22 @@ class AgentMachine:
         """Stop on a robot that must not act (stale or refused odometry): zero input, reported."""
         return [] if self.finished else self._fail(f"robot stopped: {reason}")
 
-    def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "") -> list:
+    def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "",
+                    team_laplacian: np.ndarray | None = None) -> list:
         """
         Return a validated topology, or (weights None) one refused for leaving the region.
 
         The supervisor publishes only topologies it has validated, so a refused one is foreign:
         it is counted and the agent goes on waiting for the supervisor's topology of that id.
+        ``team_laplacian``: L of ``weights``, if the process has made it once for its agents.
         """
         if self.finished:
             return []
         if weights is None:
             return self._drop("refused topology", error, level="error")
-        row = laplacian_row(weights, self.agent_id)
+        if team_laplacian is None:
+            team_laplacian = laplacian(weights)
+        row = team_laplacian[self.agent_id]
         if topology_id in self.rows:
             if np.array_equal(self.rows[topology_id][0][0], row):
                 return []
@@ -273,7 +294,7 @@ class AgentMachine:
                 f"a second topology {topology_id}: the first is kept",
                 level="error",
             )
-        self.rows[topology_id] = (row[None, :], np.flatnonzero(row))
+        self.rows[topology_id] = (row[None, :], np.flatnonzero(row), team_laplacian)
         return self._advance()
 
     def on_malformed(self, cause: str, detail: str) -> list:
@@ -387,7 +408,7 @@ class AgentMachine:
             k, stamp_ns, topology_id = self.current
             if topology_id not in self.rows:
                 return actions + self._leave_if_dropped_later()   # its topology is on its way
-            row, neighbours = self.rows[topology_id]
+            _, neighbours, team_laplacian = self.rows[topology_id]
             if not neighbours.size:   # the row names nobody, itself neither: no edge left
                 return actions + self._leave(k)
             # our own state is in since the sample started
@@ -398,9 +419,8 @@ class AgentMachine:
                 if not self._route_around(neighbours[~states.have[neighbours]].tolist()):
                     return actions + self._leave_if_dropped_later()
                 continue
-            # the agents the row does not name add exact zeros: as if their states were zero
-            self.held_input = self.law.input(
-                row, states.values.reshape(-1, *self.state.shape))[0]
+            self.held_input = states.inputs(topology_id, team_laplacian, self.law,
+                                            self.state.shape)[self.agent_id]
             actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input))
             self.taken, self.current = self.current, None
             for old in [t for t in self.rows if t < topology_id]:
@@ -553,7 +573,7 @@ class HostMachine:
             )
         except InputError as error:
             return self.each("on_topology", topology_id, None, str(error))
-        return self.each("on_topology", topology_id, weights)
+        return self.each("on_topology", topology_id, weights, "", laplacian(weights))
 
     def on_discovery(self, readers_matched: bool, state_readers: list[int],
                      state_writers: int | None = None, writer: str | None = None) -> list:
