@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sample_consensus.blas import one_blas_thread
 from sample_consensus.config import load_config
 from sample_consensus.design import controller
 from sample_consensus.launch import RunOptions, run
@@ -279,6 +280,7 @@ def main():
                         help="more options of the baseline's runs, e.g. its transport")
     parser.add_argument("--team", default="10,1", help="of --baseline: agents,agents per process")
     args = parser.parse_args()
+    one_blas_thread()   # as the nodes: "off simulator" then compares the same sums
     if args.baseline:
         agents, per_process = (int(v) for v in args.team.split(","))
         alternated(args.baseline, args.rounds, args.steps, ["--transport", args.transport],
