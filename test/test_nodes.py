@@ -101,7 +101,7 @@ def test_a_foreign_agent_written_from_the_readme_joins_the_team_and_changes_no_b
 
     The foreign agent is plain rclpy, nothing of this package, beside hosts of one, three and
     five agents. So the README says enough to write an agent: its handshake, names, initial
-    state, step and arithmetic (summing u_i in another order fails this test by 9e-16).
+    state, step and arithmetic (its own Laplacian row alone, a (1, N) product, fails this test).
     """
     config = from_mapping(dict(agents=10, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=12.0,
                                switch_every=3, steps=60, seed=5))
@@ -114,6 +114,7 @@ def test_a_foreign_agent_written_from_the_readme_joins_the_team_and_changes_no_b
         assert supervisor.report["samples"] == config.steps + 1
     for key in ("position", "velocity"):
         np.testing.assert_array_equal(mixed.trajectories()[key], ours.trajectories()[key])
+    assert_matches_simulator(mixed, config)   # and both are the simulator's, bit for bit
     assert mixed.report["lost_agents"] == [] and mixed.report["events"] == []
 
 
