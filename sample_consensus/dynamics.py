@@ -67,8 +67,9 @@ def consensus_input(gain, laplacian_rows, position, velocity):
 
     K = (k_position, k_velocity) is the same for every agent, so the sum is taken once over
     z = k_position p + k_velocity v. The simulator passes the whole Laplacian (runs, N, N) and the
-    team's samples (runs, N, dimensions); an agent passes its own row (1, N) and the samples
-    (N, dimensions) of itself and its neighbours (any value where L_ij = 0).
+    team's samples (runs, N, dimensions); an agent process passes the whole Laplacian (N, N) and
+    the samples (N, dimensions) it holds (zero where L_ij = 0) and takes its agents' rows: a row
+    alone, (1, N), would be summed in another order than the simulator's, 1e-16 off.
     """
     z = float(gain[0]) * position + float(gain[1]) * velocity
     return -(laplacian_rows @ z)
