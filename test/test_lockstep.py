@@ -319,7 +319,7 @@ def machine_state(machine):
         tuple(machine.pending_samples),
         machine.current,
         machine.taken,
-        tuple(sorted(machine.rows)),
+        tuple(sorted(machine.topologies)),
         tuple((s, tuple(np.flatnonzero(v.have)))
               for s, v in sorted(machine.neighbour_states.items())),
         machine.state.tobytes(),

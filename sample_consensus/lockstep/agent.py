@@ -132,8 +132,8 @@ class AgentMachine:
         self.pending_samples: deque[tuple[int, int, int]] = deque()
         self.current: tuple[int, int, int] | None = None  # sample whose input is not computed yet
         self.taken: tuple[int, int, int] | None = None  # the last sample whose input was computed
-        #: topology id -> (own Laplacian row (1, N), neighbours, the whole Laplacian)
-        self.rows: dict[int, tuple] = {}
+        #: topology id -> (neighbours, the whole Laplacian)
+        self.topologies: dict[int, tuple] = {}
         #: the process's buffer (HostMachine's), shared by its agents
         self.neighbour_states = states
         self.dropped: dict[str, int] = {}
@@ -208,7 +208,7 @@ class AgentMachine:
 
     def _topology_overdue(self, awake: float) -> list:
         """Report, once, a topology the current sample names that has not come in TOPOLOGY_WAIT."""
-        if self.current is None or self.current[2] in self.rows:
+        if self.current is None or self.current[2] in self.topologies:
             self._topology_wait = None
             return []
         if self._topology_wait is None or self._topology_wait[0] != self.current:
@@ -270,31 +270,29 @@ class AgentMachine:
         """Stop on a robot that must not act (stale or refused odometry): zero input, reported."""
         return [] if self.finished else self._fail(f"robot stopped: {reason}")
 
-    def on_topology(self, topology_id: int, weights: np.ndarray | None, error: str = "",
-                    team_laplacian: np.ndarray | None = None) -> list:
+    def on_topology(self, topology_id: int, team_laplacian: np.ndarray | None,
+                    error: str = "") -> list:
         """
-        Return a validated topology, or (weights None) one refused for leaving the region.
+        Take a validated topology's Laplacian, or (None) a topology refused for leaving the region.
 
         The supervisor publishes only topologies it has validated, so a refused one is foreign:
-        it is counted and the agent goes on waiting for the supervisor's topology of that id.
-        ``team_laplacian``: L of ``weights``, if the process has made it once for its agents.
+        it is counted and the agent goes on waiting for the supervisor's topology of that id. The
+        process makes the Laplacian once for all its agents.
         """
         if self.finished:
             return []
-        if weights is None:
-            return self._drop("refused topology", error, level="error")
         if team_laplacian is None:
-            team_laplacian = laplacian(weights)
+            return self._drop("refused topology", error, level="error")
         row = team_laplacian[self.agent_id]
-        if topology_id in self.rows:
-            if np.array_equal(self.rows[topology_id][0][0], row):
+        if topology_id in self.topologies:
+            if np.array_equal(self.topologies[topology_id][1][self.agent_id], row):
                 return []
             return self._drop(
                 "conflicting topology",
                 f"a second topology {topology_id}: the first is kept",
                 level="error",
             )
-        self.rows[topology_id] = (row[None, :], np.flatnonzero(row), team_laplacian)
+        self.topologies[topology_id] = (np.flatnonzero(row), team_laplacian)
         return self._advance()
 
     def on_malformed(self, cause: str, detail: str) -> list:
@@ -358,8 +356,8 @@ class AgentMachine:
         for later, _, newer in self.pending_samples:
             # a replayed copy is no re-issue
             reissued = newer > first_issue.setdefault(later, newer)
-            if reissued and newer > topology_id and newer in self.rows:
-                row = self.rows[newer][0][0]
+            if reissued and newer > topology_id and newer in self.topologies:
+                row = self.topologies[newer][1][self.agent_id]
                 if all(row[j] == 0 for j in missing) and row.any():
                     self.current = (k, stamp_ns, newer)
                     return True
@@ -406,9 +404,9 @@ class AgentMachine:
                 actions += self._next_sample()
                 continue
             k, stamp_ns, topology_id = self.current
-            if topology_id not in self.rows:
+            if topology_id not in self.topologies:
                 return actions + self._leave_if_dropped_later()   # its topology is on its way
-            _, neighbours, team_laplacian = self.rows[topology_id]
+            neighbours, team_laplacian = self.topologies[topology_id]
             if not neighbours.size:   # the row names nobody, itself neither: no edge left
                 return actions + self._leave(k)
             # our own state is in since the sample started
@@ -423,8 +421,8 @@ class AgentMachine:
                                             self.state.shape)[self.agent_id]
             actions.append(HoldInput(self.agent_id, k, stamp_ns, self.current[2], self.held_input))
             self.taken, self.current = self.current, None
-            for old in [t for t in self.rows if t < topology_id]:
-                del self.rows[old]
+            for old in [t for t in self.topologies if t < topology_id]:
+                del self.topologies[old]
         return actions
 
 
@@ -573,7 +571,7 @@ class HostMachine:
             )
         except InputError as error:
             return self.each("on_topology", topology_id, None, str(error))
-        return self.each("on_topology", topology_id, weights, "", laplacian(weights))
+        return self.each("on_topology", topology_id, laplacian(weights))
 
     def on_discovery(self, readers_matched: bool, state_readers: list[int],
                      state_writers: int | None = None, writer: str | None = None) -> list:
