@@ -28,6 +28,10 @@ from .errors import InputError
 from .lockstep import agent_index
 
 AXES = ("x", "y", "z")
+#: The largest magnitude of a state value a reader takes. Any real state is far below it, and
+#: from it every sum and product of the law and of V stays finite: a finite value near the float
+#: limit (1.7e308) made k_p p + k_v v inf, and the 0 * inf of a non-neighbour's column NaN.
+MAX_STATE_MAGNITUDE = 1e100
 
 
 @dataclass(frozen=True)
@@ -100,8 +104,10 @@ class StateLayout:
                 raise InputError(f"{len(position)} state values and {len(velocity)} velocities, "
                                  f"expected {joints} and 0")
             values = position
-        if not all(map(math.isfinite, values)):
-            raise InputError("state values must be finite")
+        if (not all(map(math.isfinite, values))
+                or max(map(abs, values), default=0.0) > MAX_STATE_MAGNITUDE):
+            raise InputError(f"state values must be finite, of magnitude at most "
+                             f"{MAX_STATE_MAGNITUDE:g}")
         return values
 
     def array(self, values) -> np.ndarray:

@@ -11,7 +11,7 @@ from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
 from sample_consensus.cdr import decode_joint_state, encode_joint_state
-from sample_consensus.state_layout import StateLayout
+from sample_consensus.state_layout import MAX_STATE_MAGNITUDE, StateLayout
 from sample_consensus.config import load_config
 from sample_consensus.design import Region
 from sample_consensus.errors import InputError
@@ -153,7 +153,7 @@ def test_batch_decoder(frame, names, position, velocity, raw):
     indices = [index for index, _ in states]
     assert len(set(indices)) == len(indices) and all(0 <= i < 4 for i in indices)
     for place, (index, values) in enumerate(states):
-        assert len(values) == 4 and all(map(math.isfinite, values))
+        assert len(values) == 4 and all(abs(v) <= MAX_STATE_MAGNITUDE for v in values)
         if frame != "agent_2":
             assert names[2 * place:2 * place + 2] == [f"agent_{index}/x", f"agent_{index}/y"]
             assert values == [position[2 * place], velocity[2 * place],

@@ -14,7 +14,7 @@ from sample_consensus.errors import InputError
 from sample_consensus.launch import run_in_process
 from sample_consensus.models import model_matrices
 from sample_consensus.simulate import simulate_linear
-from sample_consensus.state_layout import StateLayout
+from sample_consensus.state_layout import MAX_STATE_MAGNITUDE, StateLayout
 from sample_consensus.synthesis import synthesize
 from conftest import CONFIG_DIR
 
@@ -86,6 +86,55 @@ def test_a_batch_with_one_agent_s_value_not_finite_is_refused_whole_naming_its_p
     batch.velocity[3] = float("inf")   # agent 1's y
     with pytest.raises(InputError, match="state from agent_host_0: state values must be finite"):
         protocol.decode_states(batch, 3, layout)
+
+
+@pytest.mark.parametrize("value", [1.1e100, -1.7e308])
+def test_a_state_beyond_the_magnitude_bound_is_refused_and_the_bound_itself_is_taken(value):
+    """Finite but near the float limit, k_p p + k_v v overflows, and 0 * inf poisons a product."""
+    layout = StateLayout(2, 2, 1)
+    forged = protocol.state_message(1, 7, np.array([[0.0, value], [0.0, 0.0]]), np.zeros((2, 1)),
+                                    layout)
+    with pytest.raises(InputError, match="state from agent_1: state values must be finite, of "
+                                         "magnitude at most 1e"):
+        protocol.decode_states(forged, 3, layout)
+    bound = protocol.state_message(1, 7, np.full((2, 2), -MAX_STATE_MAGNITUDE), np.zeros((2, 1)),
+                                   layout)
+    assert protocol.decode_states(bound, 3, layout)[1] == [(1, [-MAX_STATE_MAGNITUDE] * 4)]
+
+
+def test_a_forged_state_near_the_float_limit_leaves_a_process_s_inputs_finite():
+    """
+    Agent 2, no neighbour of agent 0, forged first at 1.7e308: L_02 z_2 must stay 0.
+
+    With a gain of |k_p| + |k_v| > 1 its z_2 = k_p p + k_v v was inf, and 0 * inf = NaN turned
+    agent 0's input, row 0 of the process's product, into NaN: a sender the law ignores broke it.
+    """
+    from sample_consensus.lockstep import HoldInput
+    from sample_consensus.lockstep.agent import HostMachine
+    from sample_consensus.schedule import draw_schedule, initial_model_state
+
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=0.1, lambda_min=1.0, lambda_max=3.0,
+                               switch_every=1, steps=2, seed=1, gain=[0.8, 0.9]))
+    layout = StateLayout.of(config)
+    path = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 0.0]])   # spectrum {1, 3}
+    stamp = int(draw_schedule(config).stamps_ns[0])
+    host = HostMachine(config, [0])
+    host.agents[0].started = True
+    host.on_topology(0, path)
+    host.on_sample(0, stamp, 0)
+    forged = protocol.serialized_states(
+        None, stamp, [(2, np.full((1, 2), 1.7e308), np.zeros((1, 1)))], layout)
+    try:
+        actions = host.on_states(*protocol.decode_serialized_states(forged, 3, layout))
+    except InputError as error:    # what the node does with a message it cannot decode
+        actions = host.on_malformed_state(str(error))
+    assert not [a for a in actions if isinstance(a, HoldInput)]
+    x = initial_model_state(config, layout.states)
+    actions = host.on_states(stamp, [(1, x[1].ravel().tolist())])
+    (held,) = [a.held_input for a in actions if isinstance(a, HoldInput)]
+    expected = 0.8 * (x[1][0, 0] - x[0][0, 0]) + 0.9 * (x[1][0, 1] - x[0][0, 1])   # K (x_1 - x_0)
+    assert np.isfinite(held).all() and held[0, 0] == pytest.approx(expected, rel=1e-12)
+    assert host.dropped == {"malformed state": 1}
 
 
 @pytest.mark.parametrize("names, why", [
