@@ -20,6 +20,7 @@ import numpy as np
 
 from .dynamics import step_double_integrator
 from .errors import InputError
+from .state_layout import MAX_STATE_MAGNITUDE
 
 #: An orientation whose quaternion norm is further than this from 1 is refused, not normalised.
 QUATERNION_TOLERANCE = 1e-3
@@ -63,14 +64,16 @@ def measured_state(odometry: Odometry, frame: str, dimensions: int) -> np.ndarra
     """
     Return the sampled state (dimensions, 2): position and velocity per axis, in ``frame``.
 
-    Odometry in another frame, with a value that is not finite or an orientation that is not a
-    unit quaternion is refused (InputError naming why): a robot must never act on it.
+    Odometry in another frame, with a value that is not finite or beyond the states' bound, or an
+    orientation that is not a unit quaternion is refused (InputError naming why): a robot must
+    never act on it.
     """
     if odometry.frame_id != frame:
         raise InputError(f"odometry in frame {odometry.frame_id!r}, not the team's {frame!r}")
     values = np.array([*odometry.position, *odometry.orientation, *odometry.linear], float)
-    if values.shape != (10,) or not np.all(np.isfinite(values)):
-        raise InputError("odometry with a value that is not finite")
+    if values.shape != (10,) or not np.all(np.abs(values) <= MAX_STATE_MAGNITUDE):
+        raise InputError(f"odometry with a value that is not finite or beyond "
+                         f"{MAX_STATE_MAGNITUDE:g}")
     if abs(np.linalg.norm(odometry.orientation) - 1.0) > QUATERNION_TOLERANCE:
         raise InputError("odometry orientation is not a unit quaternion")
     velocity = rotation(odometry.orientation) @ np.asarray(odometry.linear, float)

@@ -63,6 +63,7 @@ def test_the_body_twist_is_rotated_into_the_shared_frame():
     (_odometry(frame="odom"), "frame 'odom', not the team's 'map'"),
     (_odometry(linear=(math.nan, 0.0, 0.0)), "not finite"),
     (_odometry(position=(math.inf, 0.0, 0.0)), "not finite"),
+    (_odometry(position=(0.0, -1.7e308, 0.0)), "not finite or beyond 1e"),
     (Odometry(0, "map", "base_link", (0, 0, 0), (0, 0, 0, 2.0), (0, 0, 0), (0, 0, 0)),
      "unit quaternion"),
 ])
