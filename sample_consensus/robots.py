@@ -20,7 +20,7 @@ import numpy as np
 
 from .dynamics import step_double_integrator
 from .errors import InputError
-from .state_layout import MAX_STATE_MAGNITUDE
+from .state_layout import MAX_STATE_MAGNITUDE, plausible_values
 
 #: An orientation whose quaternion norm is further than this from 1 is refused, not normalised.
 QUATERNION_TOLERANCE = 1e-3
@@ -71,7 +71,7 @@ def measured_state(odometry: Odometry, frame: str, dimensions: int) -> np.ndarra
     if odometry.frame_id != frame:
         raise InputError(f"odometry in frame {odometry.frame_id!r}, not the team's {frame!r}")
     values = np.array([*odometry.position, *odometry.orientation, *odometry.linear], float)
-    if values.shape != (10,) or not np.all(np.abs(values) <= MAX_STATE_MAGNITUDE):
+    if values.shape != (10,) or not plausible_values(values.tolist()):
         raise InputError(f"odometry with a value that is not finite or beyond "
                          f"{MAX_STATE_MAGNITUDE:g}")
     if abs(np.linalg.norm(odometry.orientation) - 1.0) > QUATERNION_TOLERANCE:

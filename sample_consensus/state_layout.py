@@ -34,6 +34,13 @@ AXES = ("x", "y", "z")
 MAX_STATE_MAGNITUDE = 1e100
 
 
+def plausible_values(values) -> bool:
+    """Whether every value is finite and within MAX_STATE_MAGNITUDE: what a reader takes."""
+    if not all(map(math.isfinite, values)):
+        return False
+    return max(map(abs, values), default=0.0) <= MAX_STATE_MAGNITUDE
+
+
 @dataclass(frozen=True)
 class StateLayout:
     dimensions: int
@@ -104,8 +111,7 @@ class StateLayout:
                 raise InputError(f"{len(position)} state values and {len(velocity)} velocities, "
                                  f"expected {joints} and 0")
             values = position
-        if (not all(map(math.isfinite, values))
-                or max(map(abs, values), default=0.0) > MAX_STATE_MAGNITUDE):
+        if not plausible_values(values):
             raise InputError(f"state values must be finite, of magnitude at most "
                              f"{MAX_STATE_MAGNITUDE:g}")
         return values
