@@ -346,8 +346,10 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     On resume it has left the team: it must end quietly (before, it reported "supervisor
     silent" at ERROR, which aborted the run it was no longer part of). It learns that it was
     dropped from the re-issued sample, or, if the writers' keep-last history overflowed while
-    it was frozen (it acknowledged nothing) and it stays blocked on its last sample, from the
-    run's end: either way without an error.
+    it was frozen (it acknowledged nothing), from a sample beyond the next one; if the
+    supervisor's stream stays held back after the resume (seen once: over 6 s), from the
+    team's states far ahead of it once the supervisor has been unheard for its timeout; or
+    from the run's end: always without an error.
     """
     config = _write_config(tmp_path, 1500)
     launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0",

@@ -19,8 +19,9 @@ from sample_consensus.controller import agent_law
 from sample_consensus.topology import laplacian
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
-from sample_consensus.lockstep import (HEARTBEAT_PERIOD, MAX_AWAKE_GAP, RUN_STATUS_PERIOD,
-                                       AwakeClock, Level, Phase, PublishSample)
+from sample_consensus.lockstep import (HEARTBEAT_PERIOD, MAX_AWAKE_GAP, RESUME_RECOVERY,
+                                       RUN_STATUS_PERIOD, AwakeClock, Level, Phase,
+                                       PublishSample)
 from sample_consensus.schedule import initial_model_state
 from sample_consensus.simulate import simulate
 
@@ -325,6 +326,7 @@ def machine_state(machine):
         machine.state.tobytes(),
         machine.held_input.tobytes(),
         machine.finished,
+        machine.team_ahead_at,
         tuple(sorted(machine.dropped)),
     )
 
@@ -592,6 +594,35 @@ def test_an_agent_that_lost_the_re_issue_dropping_it_still_leaves_the_team(seed)
             if name == f"agent_{frozen}" and r.message in ("dropped from the team", "finished")]
     assert left[:1] == ["dropped from the team"], left
     assert net.hosts[frozen].agents[0].failure is None
+    assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_dropped_agent_whose_supervisor_stream_stays_held_back_still_leaves_quietly(seed):
+    """
+    Frozen past the timeout, then the supervisor's stream held back longer than it may be silent.
+
+    The CI process test (agent 3 SIGSTOPped 4 s): on resume the agent read thousands of states
+    of the team many samples ahead of it, but not one sample or run status for over 6 s, and
+    reported "supervisor silent" at ERROR. A state two or more samples ahead says what a sample
+    beyond says: the supervisor issued samples without this agent's state, so it was dropped.
+    """
+    config = team(5, steps=400)
+    frozen = seed % 5
+    net = network(config, policy="drop", history=8)
+    machine = net.hosts[frozen].agents[0]
+    held = RESUME_RECOVERY + machine.supervisor_timeout + 1.0
+
+    def hold_the_supervisor_stream(n):
+        n.held[(None, frozen)] = n.now + held
+    record = net.run(seeded(seed), faults=[*freeze(frozen, 1.0, 4.0),
+                                           (5.0, hold_the_supervisor_stream)])
+    assert record.ended["outcome"] == "finished", record.ended["reason"]
+    assert record.ended["lost_agents"] == [frozen]
+    assert machine.finished and machine.failure is None
+    reports = [r for name, r in record.reports if name == f"agent_{frozen}"]
+    assert not [r for r in reports if r.level == Level.ERROR], reports
+    assert "dropped from the team" in [r.message for r in reports]
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != frozen])
 
 

@@ -145,6 +145,9 @@ class AgentMachine:
         self._topology_wait: tuple | None = None   # (sample, since, reported) while one is missing
         self.started = False
         self.heard_supervisor = 0.0                          # on the awake clock
+        #: the furthest sample of the team's states past this agent's next, since it last
+        #: heard the supervisor
+        self.team_ahead_at: int | None = None
         self._reported_readers: tuple | None = None   # (state readers, state writers) reported
 
     @property
@@ -191,7 +194,8 @@ class AgentMachine:
         Stop on a silent supervisor: hold zero input.
 
         No first sample within start_timeout, or a supervisor silent for supervisor_timeout after
-        the start (both on the awake clock).
+        the start (both on the awake clock). Unless the team's states went on meanwhile: then the
+        supervisor did too, and this agent is out of its team (``on_state_ahead``).
         """
         awake = self.clock.tick(now)
         if self.finished:
@@ -200,7 +204,10 @@ class AgentMachine:
             if awake > self.start_timeout:
                 return self._fail(f"no sample from a supervisor within {self.start_timeout:.0f} s")
             return []
-        if awake - self.heard_supervisor > self.supervisor_timeout:
+        silent = awake - self.heard_supervisor
+        if silent > self.supervisor_timeout:
+            if self.team_ahead_at is not None:
+                return self._leave(self.team_ahead_at, supervisor_unheard_s=f"{silent:.1f}")
             return self._fail(
                 f"supervisor silent for {self.supervisor_timeout:.1f} s; holding zero input"
             )
@@ -237,7 +244,7 @@ class AgentMachine:
             self.run_id = run_id
         elif run_id != self.run_id:
             return self._drop("status of another run", f"{phase.value} of run {run_id!r}")
-        self.heard_supervisor = self.clock.awake
+        self._heard_supervisor()
         if phase == Phase.RUNNING:
             self.started = True   # from now on a silent supervisor is noticed, first sample or not
         if phase in (Phase.FINISHED, Phase.ABORTED) and not self.finished:
@@ -253,7 +260,7 @@ class AgentMachine:
         That is the state (dimensions, n) at the instant the sample arrived, or why the robot has
         none (a string); the first one of an instant is kept (a re-issue measures nothing).
         """
-        self.heard_supervisor = self.clock.awake
+        self._heard_supervisor()
         self.started = True
         if self.finished:
             return []
@@ -265,6 +272,22 @@ class AgentMachine:
             self.measured.setdefault(stamp_ns, measured)
         self.pending_samples.append((k, stamp_ns, topology_id))
         return self._advance()
+
+    def on_state_ahead(self, k: int) -> None:
+        """
+        Note a state of the team at sample k, two or more past this agent's sample.
+
+        The supervisor issues k only once every member's state of k - 1 is in, so such a state
+        says, as a sample beyond does, that the team went on without this agent. Alone it changes
+        nothing (a forger can send one); only if the supervisor then stays silent for the
+        timeout does the agent leave as dropped instead of failing: its stream is held back
+        (a reader frozen while the writers' keep-last history overflowed), not dead.
+        """
+        self.team_ahead_at = max(k, self.team_ahead_at or k)
+
+    def _heard_supervisor(self) -> None:
+        self.heard_supervisor = self.clock.awake
+        self.team_ahead_at = None
 
     def on_plant_fault(self, reason: str) -> list:
         """Stop on a robot that must not act (stale or refused odometry): zero input, reported."""
@@ -363,12 +386,12 @@ class AgentMachine:
                     return True
         return False
 
-    def _leave(self, k: int) -> list:
+    def _leave(self, k: int, **why) -> list:
         """Leave the team the supervisor dropped this agent from, at sample k: hold zero, end."""
         self.finished = True
         self.held_input = np.zeros_like(self.held_input)
         self.pending_samples.clear()
-        return [self.report("dropped from the team", sample=k)]
+        return [self.report("dropped from the team", sample=k, **why)]
 
     def _leave_if_dropped_later(self) -> list:
         """
@@ -490,6 +513,8 @@ class HostMachine:
                         actions += self._drop("stale state", f"{agent_name(index)} at sample {k}")
             return actions
         if k > last + 1 + (last < 0):
+            for agent in running:
+                agent.on_state_ahead(k)
             return [action for index, _ in states for action in self._drop(
                 "state ahead of the lockstep",
                 f"{agent_name(index)} at sample {k}, this process at {last}")]
