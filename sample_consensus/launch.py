@@ -327,6 +327,29 @@ def processes_mentioning(text: str) -> list[int]:
     return found
 
 
+def udp_receive_drops(pid: int) -> int:
+    """
+    Return how many datagrams the kernel dropped at the UDP sockets of ``pid``: a full buffer.
+
+    Each one holds its writer's reliable stream to that process back until Fast DDS repairs it,
+    which its writers' heartbeats start (every 3 s by default). OSError once ``pid`` is gone.
+    """
+    sockets = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            link = os.readlink(fd)
+        except OSError:          # closed meanwhile
+            continue
+        if link.startswith("socket:["):
+            sockets.add(link[len("socket:["):-1])
+    dropped = 0
+    for row in Path(f"/proc/{pid}/net/udp").read_text().splitlines()[1:]:
+        fields = row.split()
+        if fields[9] in sockets:
+            dropped += int(fields[-1])
+    return dropped
+
+
 def remove_stale_shared_memory() -> int:
     removed = 0
     for path in stale_shared_memory():

@@ -19,7 +19,7 @@ from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
 from sample_consensus.launch import (RunOptions, child_environment, run_in_process,
-                                     wait_until_started)
+                                     udp_receive_drops, wait_until_started)
 from sample_consensus.simulate import simulate
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
@@ -294,10 +294,15 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
 
 
 def _freeze(pid, seconds):
-    """SIGSTOP a process for ``seconds``, then SIGCONT it, whatever happens meanwhile."""
+    """
+    SIGSTOP a process for ``seconds``, then SIGCONT it, whatever happens meanwhile.
+
+    Return the datagrams the kernel dropped at its sockets until then (full receive buffers).
+    """
     os.kill(pid, signal.SIGSTOP)
     try:
         time.sleep(seconds)
+        return udp_receive_drops(pid)
     finally:
         os.kill(pid, signal.SIGCONT)
 
@@ -321,11 +326,15 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
     launcher, out = _launch(tmp_path, config, "--on-agent-loss", policy, "--agent-timeout", "2.0")
     try:
         _wait_until_running(out)
-        _freeze(_pid_of("sample_consensus.supervisor", tmp_path), 2.5)
+        # its sockets keep what the team sends meanwhile (a datagram the kernel dropped would hold
+        # its writer's stream back until a heartbeat repaired it)
+        assert _freeze(_pid_of("sample_consensus.supervisor", tmp_path), 2.5) == 0
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
-        # seen once in 12 loops: two healthy agents lost, cause not found; say what the judge saw
+        # seen once in 12 loops before the awake clock's recovery, and once in about 90 runs
+        # since (with 0.1 s writer heartbeats): healthy agents lost, cause not found; say what the
+        # judge saw
         assert summary["outcome"] == "finished" and summary["lost_agents"] == [], (
             summary["events"], summary.get("dropped_messages"), stderr[-2000:])
         assert summary["team"] == list(range(6))
@@ -357,7 +366,8 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     try:
         _wait_until_running(out)
         frozen = _pid_of("--ids 3 ", tmp_path)
-        _freeze(frozen, seconds)
+        # the team goes on at full rate: with the system's default buffers, thousands were lost
+        assert _freeze(frozen, seconds) == 0
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
