@@ -1,12 +1,17 @@
 """
 Many distributed runs in drop mode, each with one agent process killed or frozen at random.
 
-    python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 2.0] [--seed 0]
+    python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 2.0] [--seed 0] \
+        [--victim agent|supervisor]
 
 Each run: 6 agents in 6 processes, paced at 1 % of real time, recorded. At a random moment one
-random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGCONTed. Printed:
+random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGCONTed
+(``--victim supervisor``: the supervisor is SIGSTOPped so, and no agent may be lost). Printed:
 - false drops: agents lost that were never touched, or frozen for less than the timeout minus
   one heartbeat period and the tick (must be 0);
+- datagrams the kernel dropped at the UDP sockets of the run's processes because a receive
+  buffer was full, at the victim and at the untouched processes: each one holds its writer's
+  reliable stream back until Fast DDS repairs it;
 - detection latency of killed agents (kill to "agent lost"), p50 and p99, against the timeout
   (the bound is the timeout plus one heartbeat period);
 - whether every surviving agent followed the law at every sample: from the bag, its recorded
@@ -18,10 +23,12 @@ import argparse
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -32,7 +39,8 @@ from sample_consensus.analysis import iter_messages
 from sample_consensus.config import load_config
 from sample_consensus.controller import agent_law
 from sample_consensus.dynamics import seconds
-from sample_consensus.launch import processes_mentioning, wait_until_started
+from sample_consensus.launch import (processes_mentioning, udp_receive_drops,
+                                     wait_until_started)
 from sample_consensus.lockstep import HEARTBEAT_PERIOD
 from sample_consensus.topology import laplacian
 
@@ -47,8 +55,12 @@ def write_config(folder: Path, steps: int, seed: int) -> Path:
     return path
 
 
-def follows_the_law(bag: Path, config, team: list[int]) -> bool:
-    """Every step of every agent of ``team``, from the bag, against the law (see the docstring)."""
+def law_broken(bag: Path, config, team: list[int]) -> str | None:
+    """
+    Return the first step of an agent of ``team`` that breaks the law (from the bag), or None.
+
+    What is checked: the module's docstring.
+    """
     law, _ = agent_law(config)
     issued, topologies, states = {}, {}, {}
     for topic, _, msg in iter_messages(bag):
@@ -75,18 +87,58 @@ def follows_the_law(bag: Path, config, team: list[int]) -> bool:
                 team_now[j] = states[stamp, j][0]
         for i in team:
             if (following, i) not in states:
-                return False
+                return f"sample {k + 1}: no state of agent {i} in the bag"
             x_next, u = states[following, i]
             if not np.array_equal(
                 law.step(states[stamp, i][0], u, seconds(following - stamp)), x_next
             ):
-                return False
+                return f"sample {k + 1}: agent {i}'s state is not the step from sample {k}"
             if not any(
                 np.array_equal(law.input(laplacian(topologies[t]), team_now)[i], u)
                 for t in allowed
             ):
-                return False
-    return True
+                return (f"sample {k}: agent {i}'s input is u_k of none of the topologies "
+                        f"{allowed}")
+    return None
+
+
+class SocketDrops:
+    """Poll the kernel's drop counts of the UDP sockets of a run's processes, by role."""
+
+    PERIOD = 0.1
+
+    def __init__(self, marker: str):
+        self.marker = marker
+        self.drops = {}              # pid -> (role, drops seen last)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.PERIOD):
+            for pid in processes_mentioning(self.marker):
+                try:
+                    self.drops[pid] = (_role(_cmdline(pid)), udp_receive_drops(pid))
+                except OSError:      # ended meanwhile: its last count stays
+                    pass
+
+    def stop(self) -> dict[str, int]:
+        """End polling; return the drops of each role that had any."""
+        self._stop.set()
+        self._thread.join()
+        totals = {}
+        for role, drops in self.drops.values():
+            if drops:
+                totals[role] = totals.get(role, 0) + drops
+        return totals
+
+
+def _role(cmdline: str) -> str:
+    if "sample_consensus.supervisor" in cmdline:
+        return "supervisor"
+    if "--ids " in cmdline:
+        return "agent " + cmdline.split("--ids ", 1)[1].split()[0]
+    return "other"
 
 
 def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
@@ -117,11 +169,15 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
         start_new_session=True,
     )
     victim, kill = rng.randrange(AGENTS), rng.random() < 0.5
+    if args.victim == "supervisor":
+        victim, kill = "supervisor", False
     freeze = 0.0 if kill else rng.uniform(0.2, 2.5)
+    marker = "sample_consensus.supervisor" if victim == "supervisor" else f"--ids {victim} "
+    sockets = SocketDrops(str(out))
     try:
         wait_until_started(out)
         time.sleep(rng.uniform(0.5, 4.0))
-        pids = [p for p in processes_mentioning(f"--ids {victim} ") if str(out) in _cmdline(p)]
+        pids = [p for p in processes_mentioning(marker) if str(out) in _cmdline(p)]
         if not pids:
             raise RuntimeError(f"run {run} ended before its fault: give it more --steps")
         pid = pids[0]
@@ -134,10 +190,12 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
             os.kill(pid, signal.SIGCONT)
         launcher.communicate(timeout=180)
     finally:
+        drops = sockets.stop()
         if launcher.poll() is None:
             launcher.kill()
         for pid in processes_mentioning(str(folder)):
             os.kill(pid, signal.SIGKILL)
+    victim_role = victim if victim == "supervisor" else f"agent {victim}"
     summary = json.loads((out / "summary.json").read_text())
     lost = {
         i: event["at"]
@@ -163,7 +221,9 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
         "false_drops": false,
         "losses": losses,
         "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
-        "law_followed": follows_the_law(bag, config, summary["team"]),
+        "law_broken": law_broken(bag, config, summary["team"]),
+        "socket_drops_victim": drops.pop(victim_role, 0),
+        "socket_drops_untouched": drops,
     }
 
 
@@ -182,6 +242,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--agent-timeout", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--victim", choices=("agent", "supervisor"), default="agent")
+    parser.add_argument("--keep-failed", type=Path, metavar="DIR",
+                        help="copy the folder and bag of every run with a false drop or a broken "
+                             "law into DIR")
     args = parser.parse_args()
     rng = random.Random(args.seed)
     results = []
@@ -190,10 +254,17 @@ def main() -> None:
             result = soak(run, args, Path(folder), rng)
             results.append(result)
             print(json.dumps(result), flush=True)
+            if args.keep_failed and (result["false_drops"] or result["law_broken"]):
+                for name in (f"run{run}", f"run{run}.bag"):   # the run's folder has params.yaml
+                    shutil.copytree(Path(folder) / name, args.keep_failed / name)
     latencies = [r["latency_s"] for r in results if r["latency_s"] is not None]
     print(f"\n{len(results)} runs ({sum(r['kill'] for r in results)} kills, "
           f"{sum(not r['kill'] for r in results)} freezes), agent timeout {args.agent_timeout} s")
     print(f"false drops: {sum(len(r['false_drops']) for r in results)}")
+    untouched = [sum(r["socket_drops_untouched"].values()) for r in results]
+    print(f"datagrams dropped at full receive buffers: at the victim "
+          f"{sum(r['socket_drops_victim'] for r in results)}, at untouched processes "
+          f"{sum(untouched)} (in {sum(n > 0 for n in untouched)} of {len(results)} runs)")
     print(f"finished: {sum(r['outcome'] == 'finished' for r in results)} of {len(results)}")
     if latencies:
         print(f"detection latency of killed agents: p50 {np.percentile(latencies, 50):.3f} s, "
@@ -202,7 +273,7 @@ def main() -> None:
               f"{args.agent_timeout + HEARTBEAT_PERIOD} s)")
     print(
         "every surviving agent followed the law at every sample: "
-        f"{all(r['law_followed'] for r in results)}"
+        f"{not any(r['law_broken'] for r in results)}"
     )
 
 
