@@ -56,7 +56,9 @@ MAX_AWAKE_GAP = 0.25
 #: never after 1 s (benchmarks/resume_delay.py). The supervisor frozen 2.5 s lost two healthy
 #: agents that way. LONG_STALL stays above the ~1 s that every writer stalls when a reader's
 #: process is SIGKILLed (the port health check): with 1 s, that stall made the agents of a
-#: killed supervisor wait 3.5 s longer before they stopped.
+#: killed supervisor wait 3.5 s longer before they stopped. What a reader's full buffer dropped
+#: waits for its writer's next heartbeat (3 s); the launcher's UDP profiles take 4 MiB receive
+#: buffers against that, but shared memory and a user's own profile may not, so the recovery stays.
 LONG_STALL = 1.5
 RESUME_RECOVERY = 3.5
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
