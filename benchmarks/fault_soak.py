@@ -109,7 +109,8 @@ class SocketDrops:
 
     def __init__(self, marker: str):
         self.marker = marker
-        self.drops = {}              # pid -> (role, drops seen last)
+        self.roles = {}              # pid -> its role, read once from its command line
+        self.drops = {}              # pid -> drops seen last
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
         self._thread.start()
@@ -118,17 +119,20 @@ class SocketDrops:
         while not self._stop.wait(self.PERIOD):
             for pid in processes_mentioning(self.marker):
                 try:
-                    self.drops[pid] = (_role(_cmdline(pid)), udp_receive_drops(pid))
+                    self.drops[pid] = udp_receive_drops(pid)
                 except OSError:      # ended meanwhile: its last count stays
-                    pass
+                    continue
+                if pid not in self.roles:
+                    self.roles[pid] = _role(_cmdline(pid))
 
     def stop(self) -> dict[str, int]:
         """End polling; return the drops of each role that had any."""
         self._stop.set()
         self._thread.join()
         totals = {}
-        for role, drops in self.drops.values():
+        for pid, drops in self.drops.items():
             if drops:
+                role = self.roles[pid]
                 totals[role] = totals.get(role, 0) + drops
         return totals
 
@@ -195,7 +199,7 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
             launcher.kill()
         for pid in processes_mentioning(str(folder)):
             os.kill(pid, signal.SIGKILL)
-    victim_role = victim if victim == "supervisor" else f"agent {victim}"
+    victim_role = _role(marker)
     summary = json.loads((out / "summary.json").read_text())
     lost = {
         i: event["at"]
