@@ -2,7 +2,7 @@
 Many distributed runs in drop mode, each with one agent process killed or frozen at random.
 
     python benchmarks/fault_soak.py [--runs 12] [--steps 1500] [--agent-timeout 2.0] [--seed 0] \
-        [--victim agent|supervisor]
+        [--victim agent|supervisor] [--keep-failed DIR]
 
 Each run: 6 agents in 6 processes, paced at 1 % of real time, recorded. At a random moment one
 random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGCONTed
