@@ -143,6 +143,9 @@ MAX_AGENTS = 2000
 #: Largest trajectory, (steps + 1) x agents x dimensions positions (400 MB as float64), so that
 #: a run's or a simulation's arrays fit in memory.
 MAX_TRAJECTORY_VALUES = 50_000_000
+#: s, longest run, steps x hmax (about 3 years): its instants, whole nanoseconds, are stamped as
+#: builtin_interfaces/Time, whose int32 seconds end in 2038.
+MAX_RUN_SECONDS = 1e8
 KEYS = REQUIRED + OPTIONAL
 
 
@@ -243,6 +246,11 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         **matrices,
     )
     Region(config.hmax, config.lambda_min, config.lambda_max)  # raises if the interval is inverted
+    if config.steps * config.hmax > MAX_RUN_SECONDS:
+        raise InputError(
+            f"steps x hmax: at most {MAX_RUN_SECONDS:.0e} s, so that every instant of the run "
+            f"has a ROS time stamp (got {config.steps} x {config.hmax} s)"
+        )
     if config.hmax * 1e9 < 2:
         raise InputError(
             "hmax: must be at least 2 ns so that (0, hmax) holds a whole nanosecond (got "

@@ -4,7 +4,7 @@ import math
 
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIG_DIR
@@ -63,6 +63,9 @@ def test_integer_hmax_is_accepted_as_seconds():
     ({"gain": [1.0]}, "gain: must be empty or"),
     ({"topology_file": 3}, "topology_file: must be a path string"),
     ({"hmax": 1e-9}, "at least 2 ns"),
+    # found by hypothesis: hmax in nanoseconds overflowed to infinity (OverflowError)
+    ({"hmax": 1.797693134862316e299}, "steps x hmax: at most"),
+    ({"hmax": 2e7, "steps": 10}, "steps x hmax: at most"),
 ])
 def test_bad_values_name_key_value_and_rule(change, fragment):
     with pytest.raises(
@@ -116,6 +119,7 @@ values = st.one_of(
 
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(KEYS + ("extra",)), values))
+@example(changes={"hmax": 1.797693134862316e299})
 def test_any_mapping_gives_a_config_or_input_error(changes):
     try:
         config = from_mapping({**VALID, **changes})
