@@ -315,6 +315,14 @@ def _agent_id_parameter(context) -> int:
     return value
 
 
+#: s an agent's nodes may take to be destroyed: the robot's stand-still command (acknowledged
+#: within robot_io.STOP_ACK_TIMEOUT), then the participant's deletion. At a run's end the whole
+#: team deletes its participants at once; Fast DDS's deletion can then busy-wait, holding the
+#: mutex a discovery callback in flight needs (eProsima/Fast-DDS#6513): about 1 agent exit in
+#: 200 here, still spinning 7.5 s later.
+AGENT_SHUTDOWN_TIMEOUT = 1.5
+
+
 def main(argv=None) -> int:
     """
     Run `agent --ros-args -p agent_id:=3 --params-file config/example1.yaml`.
@@ -340,7 +348,7 @@ def main(argv=None) -> int:
 
         return [host, *agents], lambda: host.done, outcome
 
-    return node_main("agent", argv, build)
+    return node_main("agent", argv, build, shutdown_timeout=AGENT_SHUTDOWN_TIMEOUT)
 
 
 if __name__ == "__main__":

@@ -116,12 +116,17 @@ def node_arguments(prog: str, description: str, argv, *flags):
     return parser.parse_args(remove_ros_args(argv)[1:])
 
 
-def node_main(prog: str, argv, build) -> int:
+#: s the nodes and the context may take to be destroyed before the process ends without them.
+SHUTDOWN_TIMEOUT = 5.0
+
+
+def node_main(prog: str, argv, build, shutdown_timeout: float = SHUTDOWN_TIMEOUT) -> int:
     """
     Init a private context, ``build(context)`` -> (nodes, done, outcome), spin, clean up.
 
     ``outcome()`` runs after spinning and returns the exit status; bad parameters exit 2 with one
-    line, SIGINT and SIGTERM exit 130, and the nodes and the context are always destroyed.
+    line, SIGINT and SIGTERM exit 130, and the nodes and the context are destroyed, or given up
+    on after ``shutdown_timeout`` s (see ShutdownWatchdog).
     The signals only set a flag that ends the spin loop: no exception lands inside a callback
     half-way through (a recorder's bag stays consistent, a supervisor writes its report).
     """
@@ -150,7 +155,7 @@ def node_main(prog: str, argv, build) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         status[0] = 130
     finally:
-        watchdog = ShutdownWatchdog(prog, status[0])
+        watchdog = ShutdownWatchdog(prog, status[0], shutdown_timeout)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -160,10 +165,6 @@ def node_main(prog: str, argv, build) -> int:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
     return status[0]
-
-
-#: s the nodes and the context may take to be destroyed before the process ends without them.
-SHUTDOWN_TIMEOUT = 5.0
 
 
 class ShutdownWatchdog:
@@ -177,23 +178,23 @@ class ShutdownWatchdog:
     status a little later (faulthandler's own exit would say 1: a finished run reported failed).
     """
 
-    def __init__(self, prog: str, status: int):
+    def __init__(self, prog: str, status: int, timeout: float = SHUTDOWN_TIMEOUT):
         import faulthandler
         import threading
 
-        self.prog, self.status = prog, status
-        self.timer = threading.Timer(SHUTDOWN_TIMEOUT, self.hung)
+        self.prog, self.status, self.timeout = prog, status, timeout
+        self.timer = threading.Timer(timeout, self.hung)
         self.timer.daemon = True
         self.timer.start()
-        self.native_exit = NativeExit(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE + DUMP_TIME, status)
-        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT + GIL_HELD_GRACE,
+        self.native_exit = NativeExit(timeout + GIL_HELD_GRACE + DUMP_TIME, status)
+        faulthandler.dump_traceback_later(timeout + GIL_HELD_GRACE,
                                           exit=not self.native_exit.armed)
 
     def hung(self) -> None:
         import faulthandler
         import os
 
-        print(f"{self.prog}: shutdown did not end within {SHUTDOWN_TIMEOUT:.0f} s; ending without "
+        print(f"{self.prog}: shutdown did not end within {self.timeout:g} s; ending without "
               "it. Where it hung:", file=sys.stderr, flush=True)
         faulthandler.dump_traceback(all_threads=True)
         os._exit(self.status)
@@ -206,9 +207,9 @@ class ShutdownWatchdog:
         self.native_exit.cancel()
 
 
-#: s after SHUTDOWN_TIMEOUT before faulthandler dumps the stacks of a process whose Python timer
-#: cannot run; s after that before the process ends.
-GIL_HELD_GRACE = 2.0
+#: s after the shutdown timeout before faulthandler dumps the stacks of a process whose Python
+#: timer cannot run; s after that before the process ends.
+GIL_HELD_GRACE = 0.5
 DUMP_TIME = 0.5
 
 

@@ -11,10 +11,12 @@ from pathlib import Path
 import pytest
 import yaml
 
+from sample_consensus.agent import AGENT_SHUTDOWN_TIMEOUT
 from sample_consensus.config import from_mapping, load_config
 from sample_consensus.errors import InputError
 from sample_consensus.launch import (Child, RunOptions, _start, _wait_for_the_end, run,
                                      stop_children)
+from sample_consensus.spin import DUMP_TIME, GIL_HELD_GRACE
 
 EXAMPLE = dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                switch_every=5, steps=20, seed=3)
@@ -198,21 +200,27 @@ def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_
     assert "stuck_in_cleanup" in child.log.read_text()
 
 
-@pytest.mark.parametrize("hang, code, said", [
-    ("time.sleep(600)", 3, "agent: shutdown did not end within 5 s"),
+@pytest.mark.parametrize("hang, timeout, said", [
+    ("time.sleep(600)", 5.0, "agent: shutdown did not end within 5 s"),
     # a native call that keeps the GIL (ctypes.PyDLL does not release it): no Python thread runs.
     # Seen in CI: a finished agent's Fast DDS teardown hung so, and its exit 1 failed the run.
-    ("ctypes.PyDLL(None).sleep(600)", 3, "Timeout (0:00:07)!"),
+    ("ctypes.PyDLL(None).sleep(600)", 5.0, "Timeout (0:00:05"),
+    # an agent's own, shorter bound: Fast DDS's participant deletion can spin for good
+    ("ctypes.PyDLL(None).sleep(600)", AGENT_SHUTDOWN_TIMEOUT, "Timeout (0:00:02"),
 ])
-def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack(hang, code, said):
+def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack(hang, timeout, said):
     script = ("import ctypes, time\n"
               "from sample_consensus.spin import ShutdownWatchdog\n"
-              "ShutdownWatchdog('agent', 3)\n"
+              f"ShutdownWatchdog('agent', 3, {timeout})\n"
+              "print(time.monotonic(), flush=True)\n"
               "def destroying_the_nodes():\n"
               f"    {hang}\n"
               "destroying_the_nodes()\n")
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             timeout=60)
-    assert result.returncode == code, result.stderr
+    ended_after = time.monotonic() - float(result.stdout)  # since the watchdog started
+    assert result.returncode == 3, result.stderr
     assert said in result.stderr
     assert "destroying_the_nodes" in result.stderr
+    # not before its bound (a healthy teardown is never cut short), and by a second after it
+    assert timeout < ended_after < timeout + GIL_HELD_GRACE + DUMP_TIME + 1.0

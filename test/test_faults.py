@@ -15,12 +15,14 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
+from sample_consensus.agent import AGENT_SHUTDOWN_TIMEOUT
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
 from sample_consensus.launch import (RunOptions, child_environment, run_in_process,
                                      udp_receive_drops, wait_until_started)
 from sample_consensus.simulate import simulate
+from sample_consensus.spin import DUMP_TIME, GIL_HELD_GRACE
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
 
@@ -454,7 +456,10 @@ def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
         for agent in agents:
             agent.wait(timeout=30)
         elapsed = time.monotonic() - killed_at
-        assert elapsed < 2.0 + 3.0  # supervisor_timeout plus the 0.5 s heartbeat and a margin
+        # supervisor_timeout, the 0.5 s heartbeat and a margin; then the teardown, which Fast
+        # DDS can hang (see AGENT_SHUTDOWN_TIMEOUT) until the watchdog ends the process
+        teardown = AGENT_SHUTDOWN_TIMEOUT + GIL_HELD_GRACE + DUMP_TIME
+        assert elapsed < 2.0 + 2.0 + teardown
         for agent in agents:
             assert agent.returncode == 1
             assert "supervisor silent for 2.0 s; holding zero input" in agent.stderr.read()
