@@ -246,6 +246,15 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         **matrices,
     )
     Region(config.hmax, config.lambda_min, config.lambda_max)  # raises if the interval is inverted
+    if config.agents > MAX_AGENTS:
+        raise InputError(f"agents: at most {MAX_AGENTS} (got {config.agents}): each topology is "
+                         "an N x N matrix whose spectrum is checked")
+    values = (config.steps + 1) * config.agents * config.dimensions
+    if values > MAX_TRAJECTORY_VALUES:
+        raise InputError(
+            f"steps: (steps + 1) x agents x dimensions = {values:.3g} positions, more than the "
+            f"{MAX_TRAJECTORY_VALUES:.0e} a trajectory may hold; fewer steps or agents"
+        )
     if config.steps * config.hmax > MAX_RUN_SECONDS:
         raise InputError(
             f"steps x hmax: at most {MAX_RUN_SECONDS:.0e} s, so that every instant of the run "
@@ -264,15 +273,6 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         raise InputError(
             f"input_delay: at most h_min = {config.h_min} s, or a sample could come before the "
             f"previous input was applied (got {list(config.input_delay)}; set h_min)"
-        )
-    if config.agents > MAX_AGENTS:
-        raise InputError(f"agents: at most {MAX_AGENTS} (got {config.agents}): each topology is "
-                         "an N x N matrix whose spectrum is checked")
-    values = (config.steps + 1) * config.agents * config.dimensions
-    if values > MAX_TRAJECTORY_VALUES:
-        raise InputError(
-            f"steps: (steps + 1) x agents x dimensions = {values:.3g} positions, more than the "
-            f"{MAX_TRAJECTORY_VALUES:.0e} a trajectory may hold; fewer steps or agents"
         )
     return config
 
