@@ -16,7 +16,8 @@ random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGC
   (the bound is the timeout plus one heartbeat period);
 - whether every surviving agent followed the law at every sample: from the bag, its recorded
   held input (``effort``) is u_k of a topology the supervisor issued for k (or a re-issue of k+1
-  after a loss) computed from the recorded states of t_k, and its next state is the exact step.
+  after a loss) computed from the recorded states of t_k, and its next state is the exact step;
+  and the steps the bag could not decide, for want of a neighbour's recorded state.
 """
 
 import argparse
@@ -55,11 +56,14 @@ def write_config(folder: Path, steps: int, seed: int) -> Path:
     return path
 
 
-def law_broken(bag: Path, config, team: list[int]) -> str | None:
+def check_law(bag: Path, config, team: list[int]) -> tuple[str | None, list[str]]:
     """
-    Return the first step of an agent of ``team`` that breaks the law (from the bag), or None.
+    Return the first step of an agent of ``team`` that breaks the law (from the bag), or None,
+    and the steps the bag cannot decide.
 
-    What is checked: the module's docstring.
+    What is checked: the module's docstring. A step is undecided when no topology allowed for it
+    gives the recorded input, and each one that might uses a neighbour's state the bag lacks
+    (a SIGKILL can end a writer after some readers had its last state, the recorder not).
     """
     law, _ = agent_law(config)
     issued, topologies, states = {}, {}, {}
@@ -77,6 +81,7 @@ def law_broken(bag: Path, config, team: list[int]) -> str | None:
                 state,
                 np.array(msg.effort)[:, None],
             )
+    undecided = []
     for k in range(len(issued) - 1):
         stamp, ids = issued[k]
         following, _ = issued[k + 1]
@@ -87,19 +92,26 @@ def law_broken(bag: Path, config, team: list[int]) -> str | None:
                 team_now[j] = states[stamp, j][0]
         for i in team:
             if (following, i) not in states:
-                return f"sample {k + 1}: no state of agent {i} in the bag"
+                return f"sample {k + 1}: no state of agent {i} in the bag", undecided
             x_next, u = states[following, i]
             if not np.array_equal(
                 law.step(states[stamp, i][0], u, seconds(following - stamp)), x_next
             ):
-                return f"sample {k + 1}: agent {i}'s state is not the step from sample {k}"
-            if not any(
-                np.array_equal(law.input(laplacian(topologies[t]), team_now)[i], u)
-                for t in allowed
-            ):
-                return (f"sample {k}: agent {i}'s input is u_k of none of the topologies "
-                        f"{allowed}")
-    return None
+                return (f"sample {k + 1}: agent {i}'s state is not the step from sample {k}",
+                        undecided)
+            unknown = set()
+            for t in allowed:
+                if np.array_equal(law.input(laplacian(topologies[t]), team_now)[i], u):
+                    break
+                neighbours = np.flatnonzero(topologies[t][i])
+                unknown |= {int(j) for j in neighbours if (stamp, j) not in states}
+            else:
+                if not unknown:
+                    return (f"sample {k}: agent {i}'s input is u_k of none of the topologies "
+                            f"{allowed}"), undecided
+                undecided.append(f"sample {k}: agent {i}'s input, without the state of "
+                                 f"{sorted(unknown)}")
+    return None, undecided
 
 
 class SocketDrops:
@@ -216,6 +228,7 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
         for event in summary["events"]
         if event["event"] == "agent lost"
     ]
+    broken, undecided = check_law(bag, config, summary["team"])
     return {
         "kill": kill,
         "freeze_s": round(freeze, 2),
@@ -225,7 +238,8 @@ def soak(run: int, args, folder: Path, rng: random.Random) -> dict:
         "false_drops": false,
         "losses": losses,
         "latency_s": lost[victim] - faulted_at if kill and victim in lost else None,
-        "law_broken": law_broken(bag, config, summary["team"]),
+        "law_broken": broken,
+        "law_undecided": undecided,
         "socket_drops_victim": drops.pop(victim_role, 0),
         "socket_drops_untouched": drops,
     }
@@ -248,8 +262,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--victim", choices=("agent", "supervisor"), default="agent")
     parser.add_argument("--keep-failed", type=Path, metavar="DIR",
-                        help="copy the folder and bag of every run with a false drop or a broken "
-                             "law into DIR")
+                        help="copy the folder and bag of every run with a false drop, a broken "
+                             "law or an undecided step into DIR")
     args = parser.parse_args()
     rng = random.Random(args.seed)
     results = []
@@ -258,7 +272,8 @@ def main() -> None:
             result = soak(run, args, Path(folder), rng)
             results.append(result)
             print(json.dumps(result), flush=True)
-            if args.keep_failed and (result["false_drops"] or result["law_broken"]):
+            if args.keep_failed and (result["false_drops"] or result["law_broken"]
+                                     or result["law_undecided"]):
                 for name in (f"run{run}", f"run{run}.bag"):   # the run's folder has params.yaml
                     shutil.copytree(Path(folder) / name, args.keep_failed / name)
     latencies = [r["latency_s"] for r in results if r["latency_s"] is not None]
@@ -277,7 +292,8 @@ def main() -> None:
               f"{args.agent_timeout + HEARTBEAT_PERIOD} s)")
     print(
         "every surviving agent followed the law at every sample: "
-        f"{not any(r['law_broken'] for r in results)}"
+        f"{not any(r['law_broken'] for r in results)} (steps the bag could not decide: "
+        f"{sum(len(r['law_undecided']) for r in results)})"
     )
 
 
