@@ -58,8 +58,7 @@ def write_config(folder: Path, steps: int, seed: int) -> Path:
 
 def check_law(bag: Path, config, team: list[int]) -> tuple[str | None, list[str]]:
     """
-    Return the first step of an agent of ``team`` that breaks the law (from the bag), or None,
-    and the steps the bag cannot decide.
+    Return the first law-breaking step of ``team`` in the bag (or None), and the undecided steps.
 
     What is checked: the module's docstring. A step is undecided when no topology allowed for it
     gives the recorded input, and each one that might uses a neighbour's state the bag lacks
