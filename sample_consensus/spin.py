@@ -178,7 +178,7 @@ class ShutdownWatchdog:
     status a little later (faulthandler's own exit would say 1: a finished run reported failed).
     """
 
-    def __init__(self, prog: str, status: int, timeout: float = SHUTDOWN_TIMEOUT):
+    def __init__(self, prog: str, status: int, timeout: float):
         import faulthandler
         import threading
 
@@ -186,7 +186,7 @@ class ShutdownWatchdog:
         self.timer = threading.Timer(timeout, self.hung)
         self.timer.daemon = True
         self.timer.start()
-        self.native_exit = NativeExit(timeout + GIL_HELD_GRACE + DUMP_TIME, status)
+        self.native_exit = NativeExit(latest_shutdown_end(timeout), status)
         faulthandler.dump_traceback_later(timeout + GIL_HELD_GRACE,
                                           exit=not self.native_exit.armed)
 
@@ -211,6 +211,11 @@ class ShutdownWatchdog:
 #: timer cannot run; s after that before the process ends.
 GIL_HELD_GRACE = 0.5
 DUMP_TIME = 0.5
+
+
+def latest_shutdown_end(timeout: float) -> float:
+    """Return the s after which a ShutdownWatchdog of ``timeout`` has ended its process."""
+    return timeout + GIL_HELD_GRACE + DUMP_TIME
 
 
 class NativeExit:

@@ -16,7 +16,7 @@ from sample_consensus.config import from_mapping, load_config
 from sample_consensus.errors import InputError
 from sample_consensus.launch import (Child, RunOptions, _start, _wait_for_the_end, run,
                                      stop_children)
-from sample_consensus.spin import DUMP_TIME, GIL_HELD_GRACE
+from sample_consensus.spin import latest_shutdown_end
 
 EXAMPLE = dict(agents=4, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                switch_every=5, steps=20, seed=3)
@@ -223,4 +223,4 @@ def test_a_node_whose_shutdown_hangs_ends_with_its_status_and_its_stack(hang, ti
     assert said in result.stderr
     assert "destroying_the_nodes" in result.stderr
     # not before its bound (a healthy teardown is never cut short), and by a second after it
-    assert timeout < ended_after < timeout + GIL_HELD_GRACE + DUMP_TIME + 1.0
+    assert timeout < ended_after < latest_shutdown_end(timeout) + 1.0

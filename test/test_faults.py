@@ -22,7 +22,7 @@ from sample_consensus.errors import InputError
 from sample_consensus.launch import (RunOptions, child_environment, run_in_process,
                                      udp_receive_drops, wait_until_started)
 from sample_consensus.simulate import simulate
-from sample_consensus.spin import DUMP_TIME, GIL_HELD_GRACE
+from sample_consensus.spin import latest_shutdown_end
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
 
@@ -458,7 +458,7 @@ def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
         elapsed = time.monotonic() - killed_at
         # supervisor_timeout, the 0.5 s heartbeat and a margin; then the teardown, which Fast
         # DDS can hang (see AGENT_SHUTDOWN_TIMEOUT) until the watchdog ends the process
-        teardown = AGENT_SHUTDOWN_TIMEOUT + GIL_HELD_GRACE + DUMP_TIME
+        teardown = latest_shutdown_end(AGENT_SHUTDOWN_TIMEOUT)
         assert elapsed < 2.0 + 2.0 + teardown
         for agent in agents:
             assert agent.returncode == 1
