@@ -89,6 +89,7 @@ def check_law(bag: Path, config, team: list[int]) -> tuple[str | None, list[str]
         for j in range(AGENTS):
             if (stamp, j) in states:
                 team_now[j] = states[stamp, j][0]
+        inputs = {t: law.input(laplacian(topologies[t]), team_now) for t in allowed}
         for i in team:
             if (following, i) not in states:
                 return f"sample {k + 1}: no state of agent {i} in the bag", undecided
@@ -98,18 +99,15 @@ def check_law(bag: Path, config, team: list[int]) -> tuple[str | None, list[str]
             ):
                 return (f"sample {k + 1}: agent {i}'s state is not the step from sample {k}",
                         undecided)
-            unknown = set()
-            for t in allowed:
-                if np.array_equal(law.input(laplacian(topologies[t]), team_now)[i], u):
-                    break
-                neighbours = np.flatnonzero(topologies[t][i])
-                unknown |= {int(j) for j in neighbours if (stamp, j) not in states}
-            else:
-                if not unknown:
-                    return (f"sample {k}: agent {i}'s input is u_k of none of the topologies "
-                            f"{allowed}"), undecided
-                undecided.append(f"sample {k}: agent {i}'s input, without the state of "
-                                 f"{sorted(unknown)}")
+            if any(np.array_equal(inputs[t][i], u) for t in allowed):
+                continue
+            unknown = {int(j) for t in allowed for j in np.flatnonzero(topologies[t][i])
+                       if (stamp, j) not in states}
+            if not unknown:
+                return (f"sample {k}: agent {i}'s input is u_k of none of the topologies "
+                        f"{allowed}"), undecided
+            undecided.append(f"sample {k}: agent {i}'s input, without the state of "
+                             f"{sorted(unknown)}")
     return None, undecided
 
 
