@@ -52,9 +52,8 @@ from sample_consensus.launch import RunOptions, run
 from sample_consensus.lockstep import TRANSPORTS
 from sample_consensus.simulate import simulate
 
+from examples import EXAMPLE_2
 from message_ceiling import ceiling
-
-EXAMPLE_2 = Path(__file__).resolve().parents[1] / "config" / "example2.yaml"
 
 
 def simulator_rate(config) -> float:

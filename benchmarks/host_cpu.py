@@ -9,16 +9,17 @@ in this process, in order: at each sample every host takes the sample (its agent
 writes its state message as an agent process does (``protocol.serialized_states``), then reads
 every host's message (``protocol.decode_serialized_states``, ``HostMachine.on_states``). Every
 agent's state at every t_k must equal the simulator's bit for bit, or the benchmark fails. The
-figures are host 0's CPU time a sample (best of ``--rounds``), by phase; next to them, as the
-baseline of the same run, the simulator's time a sample for the whole team: the array arithmetic
-of the same law. What rclpy and DDS cost a process is not here (benchmarks/process_cpu.py
-measures whole processes).
+figures are host 0's CPU time a sample (best of ``--rounds``; an instant t_k, t_0 included), by
+phase; next to them, as the baseline of the same run, the simulator's time an instant for the
+whole team: the array arithmetic of the same law. What rclpy and DDS cost a process is not here
+(benchmarks/process_cpu.py measures whole processes).
 
 ``--baseline DIR`` runs the same from DIR's source tree (another commit, e.g. made with
 `git worktree add DIR <commit>`), alternated with this tree's.
 """
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -38,7 +39,8 @@ from sample_consensus.schedule import draw_schedule
 from sample_consensus.simulate import draw_runs, simulate
 from sample_consensus.state_layout import StateLayout
 
-EXAMPLE_2 = Path(__file__).resolve().parents[1] / "config" / "example2.yaml"
+from examples import EXAMPLE_2
+
 PHASES = ("sample", "write", "read", "take")
 
 
@@ -82,11 +84,17 @@ def host_run(config, per_process: int) -> tuple[dict, np.ndarray]:
     return cost, position
 
 
+@functools.cache
+def example(team: str, samples: int) -> tuple:
+    """Return Example 2's config for ``team`` ("agents,agents per process"), its gain and T."""
+    config = load_config(EXAMPLE_2, agents=int(team.split(",")[0]), steps=samples)
+    return (config, *controller(config.region))
+
+
 def measure(team: str, samples: int, rounds: int) -> dict:
-    """Return host 0's ms a sample by phase, the best of ``rounds`` runs of this tree."""
-    agents, per_process = (int(v) for v in team.split(","))
-    config = load_config(EXAMPLE_2, agents=agents, steps=samples)
-    gain, transform = controller(config.region)
+    """Return host 0's ms a sampling instant by phase, the best of ``rounds`` runs of this tree."""
+    per_process = int(team.split(",")[1])
+    config, gain, transform = example(team, samples)
     expected = simulate(config, gain, transform, runs=1, save_trajectories=True).position[0]
     best = None
     for _ in range(rounds):
@@ -99,12 +107,12 @@ def measure(team: str, samples: int, rounds: int) -> dict:
 
 def simulator_ms(team: str, samples: int, rounds: int) -> float:
     """
-    Return the simulator's ms a sample for the whole team, the same config (best of ``rounds``).
+    Return the simulator's ms a sampling instant for the whole team, the same config.
 
-    Without drawing the schedule (its random topologies), which the hosts get drawn too.
+    The best of ``rounds``, over the same samples + 1 instants as the hosts; without drawing the
+    schedule (its random topologies), which the hosts get drawn too.
     """
-    config = load_config(EXAMPLE_2, agents=int(team.split(",")[0]), steps=samples)
-    gain, transform = controller(config.region)
+    config, gain, transform = example(team, samples)
     best = float("inf")
     for _ in range(rounds):
         start = time.process_time()
@@ -112,7 +120,7 @@ def simulator_ms(team: str, samples: int, rounds: int) -> float:
         drawn = time.process_time()
         simulate(config, gain, transform, runs=1)
         best = min(best, time.process_time() - drawn - (drawn - start))
-    return 1e3 * best / samples
+    return 1e3 * best / (samples + 1)
 
 
 def line(name: str, ms: dict) -> str:

@@ -22,10 +22,9 @@ from sample_consensus.blas import one_blas_thread
 from sample_consensus.config import load_config
 from sample_consensus.launch import RunOptions, run
 
+from examples import EXAMPLE_2
 from message_ceiling import WARM_UP, ceiling
 
-#: Example 2's config with N agents, as distributed_speed.py runs every team.
-EXAMPLE_2 = Path(__file__).resolve().parents[1] / "config" / "example2.yaml"
 #: What names each kind of child process in its command line.
 KINDS = {"agent process": b"sample_consensus.agent", "supervisor": b"sample_consensus.supervisor",
          "worker": b"--role\x00worker", "coordinator": b"--role\x00coordinator"}

@@ -11,8 +11,6 @@ second, measured in the same process.
 
 import argparse
 import time
-from pathlib import Path
-
 
 from sample_consensus.config import load_config
 from sample_consensus.design import controller
@@ -20,7 +18,7 @@ from sample_consensus.dynamics import seconds, step_double_integrator
 from sample_consensus.schedule import draw_schedule, initial_state
 from sample_consensus.simulate import simulate
 
-EXAMPLE_2 = Path(__file__).resolve().parents[1] / "config" / "example2.yaml"
+from examples import EXAMPLE_2
 
 
 def per_agent_loop(config, gain, runs):
