@@ -32,6 +32,8 @@ import time
 READY_TIMEOUT = 60.0
 #: Rounds before the clock starts: every worker's writer has matched every reader by then.
 WARM_UP = 200
+#: s without a round ending after which the coordinator gives up (a round lasts milliseconds).
+STALL_TIMEOUT = 20.0
 
 
 def _neighbours(agents: int, density: float) -> list[list[int]]:
@@ -73,8 +75,11 @@ def _node_loop(
         k = int(msg.data[0])
         if k >= rounds:
             done.append(True)
-        elif barrier == "agents":
-            start_at.append(k)          # sent once this worker has matched everyone
+        elif barrier == "agents" or k == 0:
+            # sent once this worker's writer has matched every reader: a reliable volatile
+            # writer sends nothing to a reader it has not matched yet, and the round would wait
+            # for that state for ever
+            start_at.append(k)
         else:
             send(k)
 
@@ -125,6 +130,19 @@ def _node_loop(
     executor = EventsExecutor(context=context)
     executor.add_node(node)
     never = Future()
+
+    def spin_rounds(finished) -> bool:
+        """Spin the coordinator until ``finished()``; False if no round ends in STALL_TIMEOUT."""
+        last, since = received["round"], time.monotonic()
+        while not finished():
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
+            if received["round"] != last:
+                last, since = received["round"], time.monotonic()
+            elif time.monotonic() - since > STALL_TIMEOUT:
+                print(f"coordinator: round {last + 1} stalled for {STALL_TIMEOUT:.0f} s with "
+                      f"{received['states']} of {agents} states", file=sys.stderr)
+                return False
+        return True
     try:
         deadline = time.monotonic() + READY_TIMEOUT
         if role == "coordinator":  # every match on both sides, as the supervisor waits for
@@ -137,12 +155,12 @@ def _node_loop(
                     return 1
                 executor.spin_until_future_complete(never, timeout_sec=0.05)
             sample_pub.publish(protocol.sample_message(0, 0, 0))
-            while received["round"] < WARM_UP and time.monotonic() < deadline + 600:
-                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            if not spin_rounds(lambda: received["round"] >= WARM_UP):
+                return 1
             # the workers' matches have settled
             start, first = time.perf_counter(), received["round"]
-            while not done and time.monotonic() < deadline + 600:
-                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            if not spin_rounds(lambda: bool(done)):
+                return 1
             sample_pub.publish(protocol.sample_message(rounds, 0, 0))
             sample_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
             print(f"{(rounds - 1 - first) / (done[0] - start):.1f}" if done else "nan", flush=True)
