@@ -10,15 +10,16 @@ workers, every worker answers with one JointState on the shared states topic, wh
 and the coordinator read (N (N + 1) deliveries), and the coordinator starts the next round once
 it has all N. This is what a lockstep sample of `sample-consensus run` costs in messages, without
 stepping, checking or computing anything: the rate no implementation of this protocol on rclpy
-can beat on the machine. States are sent and taken as bytes, as the system does; ``--converted``
-takes them as message objects instead, to show what that conversion costs. ``--neighbours P``
-measures the pattern the system does not use, for comparison: a topic per worker, each worker
-reading only its neighbours in a fixed random graph with edge probability P (the coordinator
-reads all), N + 2|E| + N deliveries a round. ``--barrier agents`` measures the barrier the
-system does not use either: no sample after the first, each worker sends its state of round k + 1
-as soon as it holds all N states of round k (the schedule known ahead), and the coordinator only
-reads: N (N + 1) deliveries, one hop a round instead of two. The clock starts after WARM_UP rounds.
-`distributed_speed.py` prints both barriers' ceilings next to the system's rate.
+can beat on the machine. States and samples are sent and taken as bytes, as the system does;
+``--converted`` takes them as message objects instead, to show what that conversion costs.
+``--neighbours P`` measures the pattern the system does not use, for comparison: a topic per
+worker, each worker reading only its neighbours in a fixed random graph with edge probability P
+(the coordinator reads all), N + 2|E| + N deliveries a round. ``--barrier agents`` measures the
+barrier the system does not use either: no sample after the first, each worker sends its state of
+round k + 1 as soon as it holds all N states of round k (the schedule known ahead), and the
+coordinator only reads: N (N + 1) deliveries, one hop a round instead of two. The clock starts
+after WARM_UP rounds. `distributed_speed.py` prints both barriers' ceilings next to the system's
+rate.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def _node_loop(
             None, k, [(index, np.zeros((1, 2)), np.zeros((1, 1)))], layout))
 
     def on_sample(msg):
-        k = int(msg.data[0])
+        k = protocol.decode_serialized_sample(msg)[0] if raw else int(msg.data[0])
         if k >= rounds:
             done.append(True)
         elif barrier == "agents" or k == 0:
@@ -103,7 +104,7 @@ def _node_loop(
             received["states"] = 0
             received["round"] += 1
             if barrier != "agents":
-                sample_pub.publish(protocol.sample_message(received["round"] + 1, 0, 0))
+                sample_pub.publish(protocol.serialized_sample(received["round"] + 1, 0, 0))
             if received["round"] + 1 == rounds:
                 done.append(time.perf_counter())
 
@@ -125,8 +126,8 @@ def _node_loop(
     else:
         state_pub = node.create_publisher(JointState, state_topic(index), protocol.STREAM_QOS)
         node.create_subscription(
-            UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS
-        )
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, on_sample, protocol.STREAM_READER_QOS,
+            raw=raw)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
     never = Future()
@@ -154,14 +155,14 @@ def _node_loop(
                     print("coordinator: workers not matched in time", file=sys.stderr)
                     return 1
                 executor.spin_until_future_complete(never, timeout_sec=0.05)
-            sample_pub.publish(protocol.sample_message(0, 0, 0))
+            sample_pub.publish(protocol.serialized_sample(0, 0, 0))
             if not spin_rounds(lambda: received["round"] >= WARM_UP):
                 return 1
             # the workers' matches have settled
             start, first = time.perf_counter(), received["round"]
             if not spin_rounds(lambda: bool(done)):
                 return 1
-            sample_pub.publish(protocol.sample_message(rounds, 0, 0))
+            sample_pub.publish(protocol.serialized_sample(rounds, 0, 0))
             sample_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
             print(f"{(rounds - 1 - first) / (done[0] - start):.1f}" if done else "nan", flush=True)
         else:
@@ -240,7 +241,8 @@ def main() -> int:
     parser.add_argument("--agents", type=int, default=10)
     parser.add_argument("--rounds", type=int, default=1500)
     parser.add_argument(
-        "--converted", action="store_true", help="take states as message objects, not bytes"
+        "--converted", action="store_true",
+        help="take states and samples as message objects, not bytes"
     )
     parser.add_argument(
         "--neighbours", type=float, metavar="P", help="each worker reads only its neighbours"

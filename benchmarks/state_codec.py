@@ -1,5 +1,5 @@
 """
-Microseconds a state message costs to write and to read, the package's CDR code against rclpy's.
+Microseconds a state message and a sample cost to write and to read, this CDR code against rclpy.
 
     python benchmarks/state_codec.py [--agents 1,10] [--repeat 20000]
 
@@ -8,7 +8,10 @@ For a message of one agent (what a process of one agent publishes) and of a proc
 ``cdr.encode_joint_state``) against building the JointState and serializing it with rclpy, as
 ``Publisher.publish`` of a message object does; reading it as the agents and the supervisor do
 (``protocol.decode_serialized_states``) against rclpy's ``deserialize_message`` alone (before any
-check). Each is the best of five timings of ``--repeat`` calls, all in this process.
+check). Then the sample the supervisor publishes each t_k, written (``protocol.serialized_sample``)
+and read (``protocol.decode_serialized_sample``) against rclpy's serialization of
+``protocol.sample_message`` and its deserialization with ``protocol.decode_sample``. Each is the
+best of five timings of ``--repeat`` calls, all in this process.
 """
 
 import argparse
@@ -17,6 +20,7 @@ import timeit
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64MultiArray
 
 from sample_consensus import protocol
 from sample_consensus.state_layout import StateLayout
@@ -55,6 +59,15 @@ def main():
         rclpy_read = best_us(lambda: deserialize_message(data, JointState), args.repeat)
         print(f"{count:>6} {ours:>9.1f} {theirs:>14.1f} {theirs / ours:>5.1f}x "
               f"{read:>8.1f} {rclpy_read:>13.1f} {rclpy_read / read:>5.1f}x")
+    sample = (12, 3_456_789_012, 4)
+    data = protocol.serialized_sample(*sample)
+    ours = best_us(lambda: protocol.serialized_sample(*sample), args.repeat)
+    theirs = best_us(lambda: serialize_message(protocol.sample_message(*sample)), args.repeat)
+    read = best_us(lambda: protocol.decode_serialized_sample(data), args.repeat)
+    rclpy_read = best_us(
+        lambda: protocol.decode_sample(deserialize_message(data, UInt64MultiArray)), args.repeat)
+    print(f"{'sample':>6} {ours:>9.1f} {theirs:>14.1f} {theirs / ours:>5.1f}x "
+          f"{read:>8.1f} {rclpy_read:>13.1f} {rclpy_read / read:>5.1f}x")
 
 
 if __name__ == "__main__":

@@ -176,7 +176,8 @@ class AgentHost(Node):
                 JointState, protocol.STATES_TOPIC, protocol.STREAM_QOS)
         self.writer = self if self.batched else agents[0]   # the node that writes the states
         self.sample_subscription = self.create_subscription(
-            UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS)
+            UInt64MultiArray, protocol.SAMPLE_TOPIC, self._on_sample, protocol.STREAM_READER_QOS,
+            raw=True)
         self.topology_subscription = self.create_subscription(
             Image, protocol.TOPOLOGY_TOPIC, self._on_topology, protocol.TOPOLOGY_READER_QOS)
         self.state_subscription = self.create_subscription(
@@ -259,9 +260,9 @@ class AgentHost(Node):
         run_id = protocol.status_values(msg).get("run_id", "")[:64]
         self._apply(self.machine.each("on_run_status", phase, run_id))
 
-    def _on_sample(self, msg: UInt64MultiArray) -> None:
+    def _on_sample(self, data: bytes) -> None:
         try:
-            sample = protocol.decode_sample(msg)
+            sample = protocol.decode_serialized_sample(data)
         except InputError as error:
             self._apply(self.machine.each("on_malformed", "malformed sample", str(error)))
             return

@@ -108,14 +108,69 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     return JointStateFields(sec, nanosec, frame_id, names, *arrays)
 
 
-def _read_string(data: bytes, offset: int, uint32) -> tuple[str, int]:
+def _read_string(data: bytes, offset: int, uint32, what: str = "state") -> tuple[str, int]:
     """Read the string that begins at ``offset`` (4-aligned first): (text, offset after it)."""
     offset += -(offset - _HEADER) % 4
     (length,) = uint32(data, offset)
     offset += 4
     if length == 0 or offset + length > len(data):
-        raise InputError("state: a string without its terminating NUL, or past the end")
+        raise InputError(f"{what}: a string without its terminating NUL, or past the end")
     return data[offset:offset + length - 1].decode("utf-8"), offset + length
+
+
+def decode_uint64_multi_array(data: bytes, what: str = "sample") -> list[int]:
+    """
+    Return the data of a serialized std_msgs/UInt64MultiArray, or InputError.
+
+    Its layout (the dimensions' labels, sizes and strides, the data offset) is read past, not
+    kept: the sample that every agent process takes each t_k needs only its three numbers, and
+    reading them here skips building the message and layout objects.
+    """
+    data = bytes(data)
+    end = len(data)
+    magic = data[:2]
+    if end < _HEADER + 12 or magic not in (_LITTLE, _BIG):
+        raise InputError(f"{what}: not a plain CDR message, or shorter than a header")
+    order = "<" if magic == _LITTLE else ">"
+    uint32 = _UINT32[order].unpack_from
+    try:
+        (dimensions,) = uint32(data, _HEADER)
+        offset = _HEADER + 4
+        if dimensions > end:
+            raise InputError(f"{what}: a sequence longer than the message")
+        for _ in range(dimensions):
+            _, offset = _read_string(data, offset, uint32, what)   # the label
+            offset += -(offset - _HEADER) % 4 + 8                  # size, stride
+        offset += -(offset - _HEADER) % 4 + 4                      # data_offset
+        (count,) = uint32(data, offset)
+        offset += 4
+        if count:
+            offset += -(offset - _HEADER) % 8
+        if offset + 8 * count > end:
+            raise InputError(f"{what}: the message ends inside its data")
+        return list(struct.unpack_from(f"{order}{count}Q", data, offset))
+    except struct.error:
+        raise InputError(f"{what}: the message ends inside a field") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{what}: a label that is not UTF-8") from None
+
+
+def encode_uint64_multi_array(label: str, values) -> bytes:
+    """
+    Serialize a UInt64MultiArray of one dimension ``label`` as rmw_fastrtps does (little endian).
+
+    The supervisor's sample, written here as bytes a publisher sends as is.
+    """
+    out = bytearray(_LITTLE)
+    out += b"\x00\x00"
+    out += _UINT32["<"].pack(1) + _string(label)
+    out += bytes(-(len(out) - _HEADER) % 4)
+    out += struct.pack("<III", len(values), len(values), 0)    # size, stride, data_offset
+    out += _UINT32["<"].pack(len(values))
+    if values:
+        out += bytes(-(len(out) - _HEADER) % 8)
+        out += struct.pack(f"<{len(values)}Q", *values)
+    return bytes(out)
 
 
 def _known_arrays(data: bytes, offset: int, shape) -> list | None:

@@ -50,7 +50,8 @@ from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
 from .config import KEYS, MATRICES, ExperimentConfig, from_mapping
 from .dynamics import NANOSECONDS_PER_SECOND
-from .cdr import decode_joint_state, encode_joint_state
+from .cdr import (decode_joint_state, decode_uint64_multi_array, encode_joint_state,
+                  encode_uint64_multi_array)
 from .errors import InputError
 from .lockstep import (
     AGENT_STATUS_TOPIC,
@@ -138,10 +139,24 @@ def sample_message(k: int, stamp_ns: int, topology_id: int) -> UInt64MultiArray:
     return msg
 
 
+def serialized_sample(k: int, stamp_ns: int, topology_id: int) -> bytes:
+    """Return ``sample_message`` serialized, as the supervisor publishes it each t_k."""
+    return encode_uint64_multi_array(SAMPLE_FIELDS, [int(k), int(stamp_ns), int(topology_id)])
+
+
 def decode_sample(msg: UInt64MultiArray) -> tuple[int, int, int]:
-    if len(msg.data) != 3:
-        raise InputError(f"sample: expected [{SAMPLE_FIELDS}], got {len(msg.data)} values")
-    k, stamp_ns, topology_id = (int(v) for v in msg.data)
+    return _sample_fields(msg.data)
+
+
+def decode_serialized_sample(data: bytes) -> tuple[int, int, int]:
+    """(k, t_k ns, topology id) of a serialized sample (any layout), or InputError."""
+    return _sample_fields(decode_uint64_multi_array(data))
+
+
+def _sample_fields(values) -> tuple[int, int, int]:
+    if len(values) != 3:
+        raise InputError(f"sample: expected [{SAMPLE_FIELDS}], got {len(values)} values")
+    k, stamp_ns, topology_id = (int(v) for v in values)
     return k, stamp_ns, topology_id
 
 

@@ -119,8 +119,7 @@ class SupervisorNode(Node):
         for action in actions:
             if isinstance(action, PublishSample):
                 self.sample_publisher.publish(
-                    protocol.sample_message(action.k, action.stamp_ns, action.topology_id)
-                )
+                    protocol.serialized_sample(action.k, action.stamp_ns, action.topology_id))
             elif isinstance(action, PublishTopology):
                 self.topology_publisher.publish(
                     protocol.topology_message(action.weights, action.stamp_ns, action.topology_id))

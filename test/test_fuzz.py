@@ -7,10 +7,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import UInt64MultiArray
+from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
 from sample_consensus import protocol
-from sample_consensus.cdr import decode_joint_state, encode_joint_state
+from sample_consensus.cdr import (decode_joint_state, decode_uint64_multi_array,
+                                  encode_joint_state)
 from sample_consensus.state_layout import MAX_STATE_MAGNITUDE, StateLayout
 from sample_consensus.config import load_config
 from sample_consensus.design import Region
@@ -239,6 +240,55 @@ def test_cdr_reader_follows_a_sender_whose_array_lengths_change():
         fields = decode_joint_state(serialize_message(msg))
         assert (fields.position, fields.velocity, fields.effort) == (
             list(msg.position), list(msg.velocity), list(msg.effort))
+
+
+uint64s = st.lists(st.integers(0, 2**64 - 1), max_size=6)
+dimensions = st.lists(st.tuples(st.text(alphabet=cdr_text, max_size=6), st.integers(0, 2**32 - 1),
+                                st.integers(0, 2**32 - 1)), max_size=3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(dimensions, st.integers(0, 2**32 - 1), uint64s)
+def test_sample_reader_agrees_with_rclpy_on_every_uint64_multi_array(dims, data_offset, data):
+    """Any layout a foreign supervisor might send: the data as rclpy reads it, or InputError."""
+    msg = UInt64MultiArray(data=data)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                      for label, size, stride in dims]
+    msg.layout.data_offset = data_offset
+    serialized = serialize_message(msg)
+    assert decode_uint64_multi_array(serialized) == data
+    try:
+        assert protocol.decode_serialized_sample(serialized) == protocol.decode_sample(msg)
+    except InputError as error:
+        assert len(data) != 3 and "expected [k,stamp_ns,topology_id]" in str(error)
+    for cut in range(len(serialized)):
+        try:
+            assert decode_uint64_multi_array(serialized[:cut]) == data
+        except InputError:
+            pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1))
+def test_sample_writer_is_read_by_rclpy_as_the_sample_it_encodes(k, stamp_ns, topology_id):
+    got = deserialize_message(protocol.serialized_sample(k, stamp_ns, topology_id),
+                              UInt64MultiArray)
+    expected = protocol.sample_message(k, stamp_ns, topology_id)
+    assert list(got.data) == [k, stamp_ns, topology_id] == list(expected.data)
+    assert got.layout == expected.layout
+    assert protocol.decode_serialized_sample(
+        protocol.serialized_sample(k, stamp_ns, topology_id)) == (k, stamp_ns, topology_id)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.binary(max_size=120))
+def test_sample_reader_refuses_garbage_with_an_input_error(data):
+    for candidate in (b"\x00\x01\x00\x00" + data, b"\x00\x00\x00\x00" + data, data):
+        try:
+            values = decode_uint64_multi_array(candidate)
+        except InputError:
+            continue
+        assert all(0 <= v < 2**64 for v in values) and 8 * len(values) <= len(candidate)
 
 
 @settings(max_examples=500, deadline=None)

@@ -201,10 +201,10 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
     published = []
     agent.state_publisher.publish = published.append
     handlers = {
-        "UInt64MultiArray": host._on_sample,
+        "UInt64MultiArray": lambda msg: host._on_sample(serialize_message(msg)),
         "Image": host._on_topology,
         "JointState": lambda msg: host._on_state(serialize_message(msg)),
-    }  # states are taken raw
+    }  # samples and states are taken raw
     rng = random.Random(seed)
     try:
         while any(streams):
