@@ -118,7 +118,7 @@ def _read_string(data: bytes, offset: int, uint32, what: str = "state") -> tuple
     return data[offset:offset + length - 1].decode("utf-8"), offset + length
 
 
-def decode_uint64_multi_array(data: bytes, what: str = "sample") -> list[int]:
+def decode_uint64_multi_array(data: bytes) -> list[int]:
     """
     Return the data of a serialized std_msgs/UInt64MultiArray, or InputError.
 
@@ -130,16 +130,16 @@ def decode_uint64_multi_array(data: bytes, what: str = "sample") -> list[int]:
     end = len(data)
     magic = data[:2]
     if end < _HEADER + 12 or magic not in (_LITTLE, _BIG):
-        raise InputError(f"{what}: not a plain CDR message, or shorter than a header")
+        raise InputError("sample: not a plain CDR message, or shorter than a header")
     order = "<" if magic == _LITTLE else ">"
     uint32 = _UINT32[order].unpack_from
     try:
         (dimensions,) = uint32(data, _HEADER)
         offset = _HEADER + 4
         if dimensions > end:
-            raise InputError(f"{what}: a sequence longer than the message")
+            raise InputError("sample: a sequence longer than the message")
         for _ in range(dimensions):
-            _, offset = _read_string(data, offset, uint32, what)   # the label
+            _, offset = _read_string(data, offset, uint32, "sample")   # the label
             offset += -(offset - _HEADER) % 4 + 8                  # size, stride
         offset += -(offset - _HEADER) % 4 + 4                      # data_offset
         (count,) = uint32(data, offset)
@@ -147,12 +147,12 @@ def decode_uint64_multi_array(data: bytes, what: str = "sample") -> list[int]:
         if count:
             offset += -(offset - _HEADER) % 8
         if offset + 8 * count > end:
-            raise InputError(f"{what}: the message ends inside its data")
+            raise InputError("sample: the message ends inside its data")
         return list(struct.unpack_from(f"{order}{count}Q", data, offset))
     except struct.error:
-        raise InputError(f"{what}: the message ends inside a field") from None
+        raise InputError("sample: the message ends inside a field") from None
     except UnicodeDecodeError:
-        raise InputError(f"{what}: a label that is not UTF-8") from None
+        raise InputError("sample: a label that is not UTF-8") from None
 
 
 def encode_uint64_multi_array(label: str, values) -> bytes:
