@@ -47,6 +47,15 @@ _UINT32 = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}
 _STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
 
 
+def _plain_cdr(data, what: str) -> tuple[bytes, str]:
+    """Return the message as bytes and its byte order ("<" or ">"), or InputError."""
+    data = bytes(data)
+    magic = data[:2]
+    if len(data) < _HEADER + 12 or magic not in (_LITTLE, _BIG):
+        raise InputError(f"{what}: not a plain CDR message, or shorter than a header")
+    return data, "<" if magic == _LITTLE else ">"
+
+
 def decode_joint_state(data: bytes) -> JointStateFields:
     """
     Return the fields of a serialized JointState, or InputError (truncated, not CDR, bad string).
@@ -54,12 +63,8 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     It runs for every state every process takes: a sender's names and the lengths of its arrays,
     the same every sample, are compared as bytes and read in one unpack (``_NAMES_SEEN``).
     """
-    data = bytes(data)
+    data, order = _plain_cdr(data, "state")
     end = len(data)
-    magic = data[:2]
-    if end < _HEADER + 12 or magic not in (_LITTLE, _BIG):
-        raise InputError("state: not a plain CDR message, or shorter than a header")
-    order = "<" if magic == _LITTLE else ">"
     uint32 = _UINT32[order].unpack_from
     sec, nanosec = _STAMP[order].unpack_from(data, _HEADER)
     offset = _HEADER + 8
@@ -126,12 +131,8 @@ def decode_uint64_multi_array(data: bytes) -> list[int]:
     kept: the sample that every agent process takes each t_k needs only its three numbers, and
     reading them here skips building the message and layout objects.
     """
-    data = bytes(data)
+    data, order = _plain_cdr(data, "sample")
     end = len(data)
-    magic = data[:2]
-    if end < _HEADER + 12 or magic not in (_LITTLE, _BIG):
-        raise InputError("sample: not a plain CDR message, or shorter than a header")
-    order = "<" if magic == _LITTLE else ">"
     uint32 = _UINT32[order].unpack_from
     try:
         (dimensions,) = uint32(data, _HEADER)
