@@ -93,18 +93,9 @@ def decode_joint_state(data: bytes) -> JointStateFields:
             seen = _NAMES_SEEN[key] = [data[start:offset], tuple(names), None]
         arrays, counts, start = [], [], offset
         for _ in range(3):  # position, velocity, effort
-            offset += -(offset - _HEADER) % 4
-            (count,) = uint32(data, offset)
-            offset += 4
-            counts.append(count)
-            if count:
-                offset += -(offset - _HEADER) % 8
-                if offset + 8 * count > end:
-                    raise InputError("state: the message ends inside an array")
-                arrays.append(list(struct.unpack_from(f"{order}{count}d", data, offset)))
-                offset += 8 * count
-            else:
-                arrays.append([])
+            values, offset = _read_sequence(data, offset, order, "d", "state")
+            arrays.append(values)
+            counts.append(len(values))
         seen[2] = (_arrays_struct(order, start, counts), tuple(counts))
     except struct.error:
         raise InputError("state: the message ends inside a field") from None
@@ -123,6 +114,24 @@ def _read_string(data: bytes, offset: int, uint32, what: str = "state") -> tuple
     return data[offset:offset + length - 1].decode("utf-8"), offset + length
 
 
+def _read_sequence(data: bytes, offset: int, order: str, code: str,
+                   what: str) -> tuple[list, int]:
+    """
+    Read a sequence of 8-byte numbers (struct ``code``) at ``offset``: (values, offset after).
+
+    Its length is 4-aligned, its values 8-aligned only when there are any.
+    """
+    offset += -(offset - _HEADER) % 4
+    (count,) = _UINT32[order].unpack_from(data, offset)
+    offset += 4
+    if not count:
+        return [], offset
+    offset += -(offset - _HEADER) % 8
+    if offset + 8 * count > len(data):
+        raise InputError(f"{what}: the message ends inside an array")
+    return list(struct.unpack_from(f"{order}{count}{code}", data, offset)), offset + 8 * count
+
+
 def decode_uint64_multi_array(data: bytes) -> list[int]:
     """
     Return the data of a serialized std_msgs/UInt64MultiArray, or InputError.
@@ -132,24 +141,17 @@ def decode_uint64_multi_array(data: bytes) -> list[int]:
     reading them here skips building the message and layout objects.
     """
     data, order = _plain_cdr(data, "sample")
-    end = len(data)
     uint32 = _UINT32[order].unpack_from
     try:
         (dimensions,) = uint32(data, _HEADER)
         offset = _HEADER + 4
-        if dimensions > end:
+        if dimensions > len(data):
             raise InputError("sample: a sequence longer than the message")
         for _ in range(dimensions):
-            _, offset = _read_string(data, offset, uint32, "sample")   # the label
-            offset += -(offset - _HEADER) % 4 + 8                  # size, stride
-        offset += -(offset - _HEADER) % 4 + 4                      # data_offset
-        (count,) = uint32(data, offset)
-        offset += 4
-        if count:
-            offset += -(offset - _HEADER) % 8
-        if offset + 8 * count > end:
-            raise InputError("sample: the message ends inside its data")
-        return list(struct.unpack_from(f"{order}{count}Q", data, offset))
+            _, offset = _read_string(data, offset, uint32, "sample")    # the label
+            offset += -(offset - _HEADER) % 4 + 8                       # size, stride
+        offset += -(offset - _HEADER) % 4 + 4                           # data_offset
+        return _read_sequence(data, offset, order, "Q", "sample")[0]
     except struct.error:
         raise InputError("sample: the message ends inside a field") from None
     except UnicodeDecodeError:
@@ -167,11 +169,17 @@ def encode_uint64_multi_array(label: str, values) -> bytes:
     out += _UINT32["<"].pack(1) + _string(label)
     out += bytes(-(len(out) - _HEADER) % 4)
     out += struct.pack("<III", len(values), len(values), 0)    # size, stride, data_offset
+    _write_sequence(out, "Q", values)
+    return bytes(out)
+
+
+def _write_sequence(out: bytearray, code: str, values) -> None:
+    """Append a sequence of 8-byte numbers (struct ``code``) as ``_read_sequence`` reads it."""
+    out += bytes(-(len(out) - _HEADER) % 4)
     out += _UINT32["<"].pack(len(values))
     if values:
         out += bytes(-(len(out) - _HEADER) % 8)
-        out += struct.pack(f"<{len(values)}Q", *values)
-    return bytes(out)
+        out += struct.pack(f"<{len(values)}{code}", *values)
 
 
 def _known_arrays(data: bytes, offset: int, shape) -> list | None:
@@ -219,11 +227,7 @@ def encode_joint_state(stamp_ns: int, frame_id: str, names, position, velocity,
     out += _STAMP["<"].pack(sec, nanosec)
     out += _names_block(frame_id, tuple(names))
     for values in (position, velocity, effort):
-        out += bytes(-(len(out) - _HEADER) % 4)
-        out += _UINT32["<"].pack(len(values))
-        if values:
-            out += bytes(-(len(out) - _HEADER) % 8)
-            out += struct.pack(f"<{len(values)}d", *values)
+        _write_sequence(out, "d", values)
     out += bytes(-(len(out) - _HEADER) % 4)
     return bytes(out)
 
