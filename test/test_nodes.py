@@ -7,6 +7,7 @@ import pytest
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64MultiArray
 
 from foreign_agent import ForeignAgent
 from sample_consensus import protocol
@@ -216,6 +217,32 @@ def test_agent_result_does_not_depend_on_message_order(context, seed):
         np.testing.assert_array_equal([m.position[0] for m in published], position[:, 0, 0])
         np.testing.assert_array_equal([m.velocity[0] for m in published], velocity[:, 0, 0])
         assert agent.dropped == {}
+    finally:
+        agent.destroy_node()
+        host.destroy_node()
+
+
+def test_an_agent_counts_hostile_samples_and_still_takes_the_real_one(context):
+    """Samples arrive as bytes: garbage, a cut one, one of two values, one off the schedule."""
+    config = from_mapping(dict(agents=2, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=6.0,
+                               switch_every=1, steps=3, seed=5))
+    stamp_ns = int(draw_schedule(config).stamps_ns[0])
+    sample = protocol.serialized_sample(0, stamp_ns, 0)
+    two_values = UInt64MultiArray(data=[0, stamp_ns])
+    host, (agent,) = host_agents([0], context, protocol.experiment_overrides(config))
+    published = []
+    agent.state_publisher.publish = published.append
+    try:
+        for hostile in (b"\x00\x01\x00\x00" + bytes(40), sample[:-3], b"not cdr",
+                        serialize_message(two_values)):
+            host._on_sample(hostile)
+        assert agent.dropped == {"malformed sample": 4} and published == []
+        host._on_sample(protocol.serialized_sample(0, stamp_ns + 1, 0))
+        assert agent.dropped["sample off the schedule"] == 1 and published == []
+        host._on_sample(sample)
+        assert [protocol.nanoseconds(deserialize_message(data, JointState).header.stamp)
+                for data in published] == [stamp_ns]
+        assert agent.failure is None
     finally:
         agent.destroy_node()
         host.destroy_node()
