@@ -150,21 +150,22 @@ def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stay
 class TopologyInjector(Node):
     """Publishes, under the ids the supervisor will use, topologies outside the region."""
 
-    def __init__(self, context, config):
+    def __init__(self, context, config, weight):
         super().__init__("injector", context=context)
         self.publisher = self.create_publisher(
             Image, protocol.TOPOLOGY_TOPIC, protocol.TOPOLOGY_QOS
         )
         ring = np.roll(np.eye(config.agents), 1, axis=1)
-        too_strong = 10.0 * (ring + ring.T)          # lambda_N = 40 > lambda_max = 8
+        too_strong = weight * (ring + ring.T)        # lambda_N = 4 weight > lambda_max = 8
         for topology_id in range(0, 20):
             self.publisher.publish(protocol.topology_message(too_strong, 0, topology_id))
 
 
-def test_a_foreign_topology_outside_the_region_is_refused_by_every_agent():
+@pytest.mark.parametrize("weight", [10.0, 1e308])   # 1e308: a Laplacian degree overflows
+def test_a_foreign_topology_outside_the_region_is_refused_by_every_agent(weight):
     config = from_mapping(CONFIG)
     supervisor = run_in_process(
-        config, timeout=60, guests=lambda context: [TopologyInjector(context, config)]
+        config, timeout=60, guests=lambda context: [TopologyInjector(context, config, weight)]
     )
     assert supervisor.report["outcome"] == "finished"
     matches_simulator(supervisor, config)  # every agent kept the valid topology

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -22,6 +23,16 @@ REGION = Region(1.0, 0.3, 6.0)
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+def _symmetric(n: int, weights) -> st.SearchStrategy:
+    """Symmetric n x n matrices with a zero diagonal: they reach the checks past the first."""
+    def build(upper):
+        matrix = np.zeros((n, n))
+        matrix[np.triu_indices(n, 1)] = upper
+        return (matrix + matrix.T).tolist()
+    return st.lists(weights, min_size=n * (n - 1) // 2, max_size=n * (n - 1) // 2).map(build)
+
+
+@pytest.mark.filterwarnings("error")     # an overflow is a check that did not see the input
 @settings(max_examples=300, deadline=None)
 @given(
     st.one_of(
@@ -31,6 +42,7 @@ floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
                 st.lists(st.floats(-1, 5), min_size=n, max_size=n), min_size=n, max_size=n
             )
         ),
+        st.integers(2, 6).flatmap(lambda n: _symmetric(n, st.floats(0, allow_infinity=False))),
     )
 )
 def test_topology_validator(matrix):

@@ -11,6 +11,7 @@ from sample_consensus.topology import (
     load_topology_file,
     nonzero_spectrum,
     random_topologies,
+    validate_team_topology,
     validate_topology,
 )
 
@@ -51,6 +52,28 @@ def test_each_failed_check_is_named(matrix, fragment):
 def test_out_of_region_error_says_by_how_much():
     with pytest.raises(InputError, match=r"lambda_N = 8 is above lambda_max = 6.0 by 2"):
         validate_topology(2.0 * RING, REGION)
+
+
+LARGEST = np.finfo(float).max
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("validate", [validate_topology, validate_team_topology])
+@pytest.mark.parametrize("matrix", [
+    1e308 * RING,                              # degree 2e308: the Laplacian overflows
+    LARGEST * (np.ones((3, 3)) - np.eye(3)),   # eigvalsh did not converge here
+    _with(np.ones((3, 3)) - np.eye(3), 0, 1, LARGEST),
+])
+def test_weights_whose_laplacian_overflows_are_outside_the_region(matrix, validate):
+    """lambda_N is at least every degree, and each degree at least each of its weights."""
+    with pytest.raises(InputError, match="above lambda_max"):
+        validate(matrix, REGION)
+
+
+@pytest.mark.filterwarnings("error")
+def test_a_huge_asymmetric_weight_is_named_without_overflow():
+    with pytest.raises(InputError, match="nonnegative|symmetric"):
+        validate_topology([[0.0, LARGEST], [-LARGEST, 0.0]], REGION)
 
 
 @settings(max_examples=30, deadline=None)
