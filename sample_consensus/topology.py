@@ -48,21 +48,22 @@ def validate_topology(weights, region: Region, name: str = "topology") -> np.nda
         raise InputError(f"{name}: a team needs at least 2 agents (got {w.shape[0]})")
     if not np.all(np.isfinite(w)):
         raise InputError(f"{name}: weights must be finite (found {w[~np.isfinite(w)][0]})")
+    if w.min() < 0:   # first: between nonnegative weights w - w.T cannot overflow
+        i, j = np.unravel_index(np.argmin(w), w.shape)
+        raise InputError(f"{name}: weights must be nonnegative; w[{i}][{j}]={w[i, j]}")
     asymmetry = np.abs(w - w.T).max()
-    if asymmetry > 1e-12 * max(1.0, np.abs(w).max()):
+    if asymmetry > 1e-12 * max(1.0, w.max()):
         i, j = np.unravel_index(np.argmax(np.abs(w - w.T)), w.shape)
         raise InputError(
             f"{name}: weights must be symmetric (balanced graph); w[{i}][{j}]={w[i, j]} but "
             f"w[{j}][{i}]={w[j, i]}"
         )
-    if w.min() < 0:
-        i, j = np.unravel_index(np.argmin(w), w.shape)
-        raise InputError(f"{name}: weights must be nonnegative; w[{i}][{j}]={w[i, j]}")
     if np.any(np.diag(w) != 0):
         i = int(np.flatnonzero(np.diag(w))[0])
         raise InputError(
             f"{name}: weights must have a zero diagonal (no self-loops); w[{i}][{i}]={w[i, i]}"
         )
+    _check_degrees(w, region, name)
     spectrum = nonzero_spectrum(w)
     scale = max(1.0, region.lambda_max)
     if spectrum[0] <= SPECTRUM_TOLERANCE * scale:
@@ -80,9 +81,29 @@ def validate_topology(weights, region: Region, name: str = "topology") -> np.nda
     return spectrum
 
 
+def _check_degrees(w: np.ndarray, region: Region, name: str) -> None:
+    """
+    Refuse a degree above lambda_max before any eigenvalue is computed.
+
+    lambda_N is at least every degree (the Rayleigh quotient of e_i is L_ii), and a degree at
+    least each of its weights: a weight this large would make the Laplacian overflow, and
+    eigvalsh then fails to converge instead of naming the check.
+    """
+    limit = region.lambda_max * (1 + SPECTRUM_TOLERANCE)
+    if w.max() > limit:
+        i, j = np.unravel_index(np.argmax(w), w.shape)
+        raise InputError(f"{name}: weight w[{i}][{j}] = {w[i, j]:.6g} is above lambda_max = "
+                         f"{region.lambda_max}, and lambda_N is at least every weight")
+    degrees = w.sum(axis=1)
+    if degrees.max() > limit:
+        i = int(np.argmax(degrees))
+        raise InputError(f"{name}: agent {i}'s degree {degrees[i]:.6g} is above lambda_max = "
+                         f"{region.lambda_max}, and lambda_N is at least every degree")
+
+
 def active_agents(weights: np.ndarray) -> np.ndarray:
     """Return the agents with at least one edge; an agent dropped from the team has none."""
-    return np.flatnonzero(np.asarray(weights).sum(axis=1) > 0)
+    return np.flatnonzero((np.asarray(weights) > 0).any(axis=1))
 
 
 def validate_team_topology(weights, region: Region, name: str = "topology") -> np.ndarray:
