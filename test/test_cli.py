@@ -38,6 +38,15 @@ def test_certify_exit_codes(tmp_path):
     assert bad.returncode == 2
 
 
+def test_a_gain_beyond_float64_is_not_certified_and_still_plotted(tmp_path):
+    plot = tmp_path / "heat.png"
+    region = ["--hmax", 1, "--lambda-min", 5, "--lambda-max", 60]
+    out = cli("certify", "--gain", 1e308, 1e308, *region, "--plot", plot, "--json")
+    assert out.returncode == 1, out.stderr
+    assert json.loads(out.stdout)["certified"] is False and "Warning" not in out.stderr
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 @pytest.mark.parametrize(
     "args, fragment",
     [

@@ -108,6 +108,16 @@ def test_a_small_delay_costs_little_rate():
     assert zero.certified_rate >= delayed.certified_rate * 0.99
 
 
+@pytest.mark.filterwarnings("error")
+def test_a_gain_whose_delayed_loop_overflows_float64_is_refused():
+    """No quadratic V exists for a closed loop beyond float64: refused, with no SDP and no T."""
+    huge = np.array([[1e308, 1e308]])
+    transform, refused = certify_gain(huge, DelayRegion(EXAMPLE_2, 0.1, 0.5))
+    assert not refused.certified and refused.sigma_max == np.inf and np.isnan(transform).all()
+    given = certify_delayed(huge, np.eye(3), DelayRegion(EXAMPLE_2, 0.1, 0.5))
+    assert not given.certified and given.sigma_max == np.inf
+
+
 def test_a_certified_delay_keeps_v_decreasing_under_adversarial_switching():
     """
     At the worst (h, tau) found, lambda picked at every sample to make V(z) largest: still <= rho.

@@ -170,3 +170,12 @@ def test_certified_rate_bounds_the_per_sample_factor():
     rho = contraction_factor(hs, EXAMPLE_2, design.gain, design.transform)
     assert np.all(rho <= np.exp(-certificate.certified_rate * hs) * (1 + 1e-12))
     assert certificate.certified_rate > 0.0
+
+
+@pytest.mark.filterwarnings("error")
+def test_a_gain_whose_closed_loop_overflows_float64_is_not_certified():
+    """S(h, lambda) = F - lambda G K beyond float64: sigma_max is more than any float, never 1."""
+    design = design_gain(EXAMPLE_2)
+    huge = certify(np.array([1e308, 1e308]), design.transform, EXAMPLE_2)
+    assert not huge.certified and huge.sigma_max == np.inf and huge.certified_rate == 0.0
+    assert small_h_slope(EXAMPLE_2, np.array([1e308, 1e308]), design.transform) > 0
