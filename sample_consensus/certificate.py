@@ -31,11 +31,23 @@ def transformed_closed_loop(h, lam, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DO
     return t_inv @ s @ transform
 
 
+def spectral_norms(matrices: np.ndarray) -> np.ndarray:
+    """
+    sigma_max of each matrix of a stack; inf where float64 overflowed.
+
+    An entry beyond float64 bounds sigma_max from below by more than any float: no certificate
+    there, and the SVD of such a matrix would not converge.
+    """
+    finite = np.isfinite(matrices).all(axis=(-2, -1))
+    norms = np.full(finite.shape, np.inf)
+    norms[finite] = np.linalg.norm(matrices[finite], ord=2, axis=(-2, -1))
+    return norms
+
+
 def sigma_max(h, lam, gain, transform, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B) -> np.ndarray:
     """Largest singular value of T^-1 S(h, lambda) T on a grid of (h, lambda)."""
-    return np.linalg.norm(
-        transformed_closed_loop(h, lam, gain, transform, a, b), ord=2, axis=(-2, -1)
-    )
+    with np.errstate(over="ignore", invalid="ignore"):    # an overflow is a norm of inf
+        return spectral_norms(transformed_closed_loop(h, lam, gain, transform, a, b))
 
 
 def contraction_factor(
@@ -55,8 +67,11 @@ def small_h_slope(
     gain = np.atleast_2d(np.asarray(gain, float))
     slopes = []
     for lam in (region.lambda_min, region.lambda_max):
-        m = t_inv @ (a - lam * b @ gain) @ transform
-        slopes.append(np.linalg.eigvalsh((m + m.T) / 2.0).max())
+        with np.errstate(over="ignore", invalid="ignore"):
+            m = t_inv @ (a - lam * b @ gain) @ transform
+            symmetric = (m + m.T) / 2.0
+        finite = np.isfinite(symmetric).all()
+        slopes.append(np.linalg.eigvalsh(symmetric).max() if finite else np.inf)
     return float(max(slopes))
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .certificate import Certificate, certify
+from .certificate import Certificate, certify, spectral_norms
 from .design import Region
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
 from .errors import InputError
@@ -116,9 +116,9 @@ def delayed_factor(hs, taus, delay_region, gain, transform, a, b) -> np.ndarray:
     """rho(h, tau) on the grid hs x taus: sigma_max(T^-1 M T) at the worse lambda endpoint."""
     region = delay_region.region
     ends = np.array([region.lambda_min, region.lambda_max])
-    closed = delayed_closed_loop(hs, taus, ends, gain, a, b)
-    t_inv = np.linalg.inv(transform)
-    return np.linalg.norm(t_inv @ closed @ transform, ord=2, axis=(-2, -1)).max(axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):    # an overflow is a norm of inf
+        closed = delayed_closed_loop(hs, taus, ends, gain, a, b)
+        return spectral_norms(np.linalg.inv(transform) @ closed @ transform).max(axis=-1)
 
 
 def _axes(delay_region: DelayRegion, h_points: int, tau_points: int):
@@ -177,9 +177,9 @@ def certify_delayed(gain, transform, delay_region: DelayRegion, a=DOUBLE_INTEGRA
                              (hs[1] - hs[0], taus[1] - taus[0]))
     worst = int(np.argmax(values))
     ends = np.array([region.lambda_min, region.lambda_max])
-    per_end = delayed_closed_loop(h[worst], tau[worst], ends, gain, a, b)[0, 0]
-    t_inv = np.linalg.inv(transform)
-    norms = np.linalg.norm(t_inv @ per_end @ transform, ord=2, axis=(-2, -1))
+    with np.errstate(over="ignore", invalid="ignore"):
+        per_end = delayed_closed_loop(h[worst], tau[worst], ends, gain, a, b)[0, 0]
+        norms = spectral_norms(np.linalg.inv(transform) @ per_end @ transform)
     at_hmax = h == region.hmax
     certified = bool(values.max() < 1.0)
     rate = float((-np.log(values) / h).min()) if certified else 0.0
@@ -237,7 +237,7 @@ class _RateProgram:
         return self._decision()
 
 
-def _lyapunov_program(gain, delay_region, a, b, solver) -> _RateProgram:
+def _lyapunov_program(gain, delay_region, a, b, solver) -> _RateProgram | None:
     """For a fixed K: Q = T T^T with M Q M^T <= exp(-2 alpha h) Q, i.e. [[rho^2 Q, M Q], ...]."""
     import cvxpy as cp
 
@@ -245,7 +245,10 @@ def _lyapunov_program(gain, delay_region, a, b, solver) -> _RateProgram:
     q = cp.Variable((n + m, n + m), symmetric=True)
     region = delay_region.region
     hs, taus = _sdp_axes(delay_region)
-    closed = delayed_closed_loop(hs, taus, [region.lambda_min, region.lambda_max], gain, a, b)
+    with np.errstate(over="ignore", invalid="ignore"):
+        closed = delayed_closed_loop(hs, taus, [region.lambda_min, region.lambda_max], gain, a, b)
+    if not np.isfinite(closed).all():
+        return None     # beyond float64: no quadratic V to search for
     blocks = [(i, closed[i, j, k] @ q) for i in range(hs.size) for j in range(taus.size)
               for k in range(2)]
     return _RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
@@ -287,7 +290,7 @@ def lyapunov_transform(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A,
     Return T, or None when no common quadratic V decreases even at rate 0 there.
     """
     program = _lyapunov_program(gain, delay_region, a, b, solver)
-    found = largest_rate(program, iterations)
+    found = None if program is None else largest_rate(program, iterations)
     if found is None:
         return None
     alpha, q = found

@@ -26,15 +26,28 @@ def disagreement_figure(disagreement: np.ndarray, gain, path: str | Path, title:
     plt.close(fig)
 
 
+#: The top of the heatmap's colour scale: sigma_max >= 1 already fails.
+SIGMA_SHOWN_MAX = 2.0
+
+
 def heatmap_figure(
     hs: np.ndarray, lams: np.ndarray, values: np.ndarray, path: str | Path, title: str
 ) -> None:
-    """sigma_max(T^-1 S(h, lambda) T) over the region; the contour at 1 would mark a failure."""
+    """
+    sigma_max(T^-1 S(h, lambda) T) over the region; the contour at 1 would mark a failure.
+
+    Values above SIGMA_SHOWN_MAX share the colour bar's end (they fail by far; up to inf, where
+    the closed loop overflowed float64, which no colour scale can span).
+    """
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
-    mesh = ax.pcolormesh(hs, lams, values, shading="auto", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=r"$\bar\sigma(T^{-1} S(h,\lambda) T)$")
-    if values.max() >= 1.0:
-        ax.contour(hs, lams, values, levels=[1.0], colors="red")
+    clipped = values.max() > SIGMA_SHOWN_MAX
+    shown = np.minimum(values, SIGMA_SHOWN_MAX)
+    scale = dict(vmin=min(float(shown.min()), 1.0), vmax=SIGMA_SHOWN_MAX) if clipped else {}
+    mesh = ax.pcolormesh(hs, lams, shown, shading="auto", cmap="viridis", **scale)
+    fig.colorbar(mesh, ax=ax, label=r"$\bar\sigma(T^{-1} S(h,\lambda) T)$",
+                 extend="max" if clipped else "neither")
+    if shown.max() >= 1.0 and shown.min() < 1.0:
+        ax.contour(hs, lams, shown, levels=[1.0], colors="red")
     ax.set_xlabel("sampling interval h [s]")
     ax.set_ylabel(r"Laplacian eigenvalue $\lambda$")
     ax.set_title(title)
