@@ -66,6 +66,9 @@ def test_integer_hmax_is_accepted_as_seconds():
     # found by hypothesis: hmax in nanoseconds overflowed to infinity (OverflowError)
     ({"hmax": 1.797693134862316e299}, "steps x hmax: at most"),
     ({"hmax": 2e7, "steps": 10}, "steps x hmax: at most"),
+    # uniform(-1e308, 1e308) overflowed (OverflowError); 1e200 m made every state unsendable
+    ({"initial_position_spread": 1e308}, "initial_position_spread: must be <="),
+    ({"initial_velocity_spread": 1e200}, "initial_velocity_spread: must be <="),
 ])
 def test_bad_values_name_key_value_and_rule(change, fragment):
     with pytest.raises(
