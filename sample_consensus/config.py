@@ -146,6 +146,9 @@ MAX_TRAJECTORY_VALUES = 50_000_000
 #: s, longest run, steps x hmax (about 3 years): its instants, whole nanoseconds, are stamped as
 #: builtin_interfaces/Time, whose int32 seconds end in 2038.
 MAX_RUN_SECONDS = 1e8
+#: m and m/s, the widest initial spreads: a velocity at it for MAX_RUN_SECONDS moves 1e58 m, far
+#: below the 1e100 a state message may carry (state_layout.MAX_STATE_MAGNITUDE).
+MAX_INITIAL_SPREAD = 1e50
 KEYS = REQUIRED + OPTIONAL
 
 
@@ -158,7 +161,8 @@ def _integer(key: str, value: Any, low: int, high: int | None = None) -> int:
     return int(value)
 
 
-def _real(key: str, value: Any, low: float | None = None, strict: bool = False) -> float:
+def _real(key: str, value: Any, low: float | None = None, strict: bool = False,
+          high: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InputError(f"{key}: must be a number (got {brief(value)})")
     value = float(value)
@@ -166,7 +170,14 @@ def _real(key: str, value: Any, low: float | None = None, strict: bool = False) 
         raise InputError(f"{key}: must be finite (got {value})")
     if low is not None and (value <= low if strict else value < low):
         raise InputError(f"{key}: must be {'>' if strict else '>='} {low} (got {value})")
+    if high is not None and value > high:
+        raise InputError(f"{key}: must be <= {high:g} (got {value:g})")
     return value
+
+
+def _spread(values: Mapping, key: str) -> float:
+    """Return an initial spread, m or m/s: 1 unless given."""
+    return _real(key, values.get(key, 1.0), 0.0, high=MAX_INITIAL_SPREAD)
 
 
 def _input_delay(value: Any) -> tuple:
@@ -230,12 +241,8 @@ def from_mapping(values: Mapping[str, Any], base_dir: str | Path = "") -> Experi
         steps=_integer("steps", values["steps"], 1),
         seed=_integer("seed", values["seed"], 0, 2**63 - 1),
         topology_file=topology_file,
-        initial_position_spread=_real(
-            "initial_position_spread", values.get("initial_position_spread", 1.0), 0.0
-        ),
-        initial_velocity_spread=_real(
-            "initial_velocity_spread", values.get("initial_velocity_spread", 1.0), 0.0
-        ),
+        initial_position_spread=_spread(values, "initial_position_spread"),
+        initial_velocity_spread=_spread(values, "initial_velocity_spread"),
         tolerance=_real("tolerance", values.get("tolerance", 0.0), 0.0),
         model=model,
         damping=_real("damping", values.get("damping", 0.5)),
