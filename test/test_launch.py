@@ -140,6 +140,23 @@ def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp
     assert processes_mentioning(str(tmp_path)) == []
 
 
+def test_an_agent_process_that_fails_before_sample_0_ends_the_start_with_its_reason(tmp_path):
+    """
+    Agent processes refusing a parameter end the run at once, not after the start timeout.
+
+    Seen: agents that crashed on start left the supervisor waiting 60 s for them, twice (the
+    start was retried), and the error said only that they were never heard.
+    """
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=1, steps=5, seed=1))
+    options = RunOptions(out=tmp_path / "out", start_timeout=120.0,
+                         agent_ros_args=["-p", "plant:=bogus"])
+    with pytest.raises(RuntimeError, match=r"agent_\d exited with 2 before sample 0: .*plant"):
+        run(config, options)
+    assert processes_mentioning(str(tmp_path)) == []
+    assert not (tmp_path / "out").exists()     # nothing kept: it failed before sample 0
+
+
 def test_ctrl_c_ends_every_child(tmp_path):
     out = tmp_path / "run"
     config = Path(__file__).resolve().parents[1] / "config" / "example1.yaml"
