@@ -361,14 +361,17 @@ def remove_stale_shared_memory() -> int:
     return removed
 
 
-def _read_progress(stream, callback) -> None:
+def _read_progress(stream, callback, started: threading.Event) -> None:
+    """Pass the supervisor's progress records on; the first one says sample 0 is complete."""
     for line in iter(stream.readline, b""):
         try:
             record = json.loads(line)
         except ValueError:
             continue
-        if callback is not None and isinstance(record, dict) and "progress" in record:
-            callback(record)
+        if isinstance(record, dict) and "progress" in record:
+            started.set()
+            if callback is not None:
+                callback(record)
 
 
 #: Starts a run makes: one whose processes did not all discover each other within the start
@@ -442,7 +445,8 @@ def _run_once(
         options.agents_per_process,
     )
 
-    started = time.monotonic()
+    started_at = time.monotonic()
+    started = threading.Event()       # set once sample 0 is complete
     children: list[Child] = []
     reader = None
     try:
@@ -462,7 +466,7 @@ def _run_once(
                                 [*python, "sample_consensus.supervisor", *ros_args, *settings,
                                  *observers], env, logs, stdout=subprocess.PIPE)
             reader = threading.Thread(target=_read_progress,
-                                      args=(supervisor.process.stdout, options.progress),
+                                      args=(supervisor.process.stdout, options.progress, started),
                                       daemon=True)
             reader.start()
         if options.robots:
@@ -477,7 +481,8 @@ def _run_once(
                    [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
                     *_parameters(supervisor_timeout=float(options.supervisor_timeout)), *placed,
                     *options.agent_ros_args], env, logs, agent_ids=ids)
-        failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
+        failure = _wait_for_the_end(children, supervisor, options, out / "summary.json",
+                                    started)
     finally:
         # agents first: their last command (stand still) must reach robots that still listen
         killed = stop_children([c for c in children if not c.robot])
@@ -502,7 +507,7 @@ def _run_once(
         "agents_per_process": options.agents_per_process,
         "domain_id": domain_id,
         "discovery_range": options.discovery_range,
-        "total_wall_time_s": time.monotonic() - started,
+        "total_wall_time_s": time.monotonic() - started_at,
         "killed": killed,
         "left_running": leftover,
     }
@@ -555,16 +560,22 @@ def _robot_agent_arguments(options, ids) -> list[str]:
 
 
 def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,
-                      summary_path: Path) -> str | None:
+                      summary_path: Path, started: threading.Event) -> str | None:
     """
     Wait for the supervisor to decide the run (it detects lost agents itself, on any host).
 
     Then every other child (agents in the team, a recorder) must end by itself. Returns the
-    failure, or None.
+    failure, or None. An agent process that fails before sample 0 ends the wait at once: the
+    supervisor would wait its whole start timeout for it, and a new start would fail alike.
     """
     others = [c for c in children if c is not supervisor and not c.robot]
     if supervisor is not None:
         while supervisor.process.poll() is None:
+            failed = [c for c in others if c.agent_ids and c.process.poll()]
+            if failed and not started.is_set():
+                child = failed[0]
+                return (f"{child.name} exited with {child.process.returncode} before sample 0: "
+                        f"{child.tail()}")
             time.sleep(0.05)
         # agents end on the supervisor's final status, or on its silence after supervisor_timeout
         deadline = time.monotonic() + options.supervisor_timeout + 10.0
