@@ -132,6 +132,57 @@ def test_analysis_from_the_bag_agrees_with_the_simulator(recorded):
     np.testing.assert_allclose(report["lyapunov"], expected.lyapunov[0], rtol=1e-9)
 
 
+def test_a_bag_cut_at_any_byte_is_read_to_its_last_whole_record_or_refused(recorded, tmp_path):
+    """
+    A writer killed mid-write leaves the file cut anywhere: analysis reads it or says why.
+
+    Seen: cut at 90 % of its size, inside a record, the reader raised struct.error.
+    """
+    from sample_consensus.errors import InputError
+
+    _, bag, _ = recorded
+    file = next(bag.glob("*.mcap"))
+    whole = file.read_bytes()
+    cut = tmp_path / bag.name
+    cut.mkdir()
+    (cut / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    for size in range(0, len(whole), max(1, len(whole) // 300)):
+        (cut / file.name).write_bytes(whole[:size])
+        try:
+            read_run(cut)
+        except InputError as error:   # too little left, never "corrupt"
+            assert "holds no run status" in str(error)
+
+
+def test_a_bag_with_bytes_changed_is_analyzed_or_refused_with_the_reason(recorded, tmp_path):
+    """
+    Seen: a changed byte in a schema made the decoder raise its own errors (NameError...).
+
+    A changed length made the reader's read overflow (OverflowError).
+    """
+    from sample_consensus.errors import InputError
+
+    _, bag, _ = recorded
+    file = next(bag.glob("*.mcap"))
+    whole = file.read_bytes()
+    changed = tmp_path / bag.name
+    changed.mkdir()
+    (changed / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    refused = 0
+    for seed in range(80):
+        rng = np.random.default_rng(seed)
+        data = bytearray(whole)
+        for place in rng.integers(0, len(data), size=1 + seed % 3):
+            data[place] ^= int(rng.integers(1, 256))
+        (changed / file.name).write_bytes(bytes(data))
+        try:
+            analyze(changed)
+        except InputError as error:
+            refused += 1
+            assert str(error).startswith("bag: ")
+    assert refused > 0   # the chunks' CRCs are checked: most changes are found
+
+
 def test_analysis_reports_missing_states(recorded, tmp_path):
     """A bag with one agent's states cut out (rewritten without them) is reported, not hidden."""
     from sample_consensus.bag import BagWriter
