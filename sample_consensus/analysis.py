@@ -8,6 +8,7 @@ was killed is read up to its last complete record. No ROS import.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,18 +36,29 @@ def bag_file(folder: str | Path) -> Path:
 
 
 def iter_messages(folder: str | Path):
-    """(topic, log time ns, decoded message) in file order; stops at a truncated end."""
-    from mcap.exceptions import McapError
+    """
+    (topic, log time ns, decoded message) in file order; stops at a truncated end.
+
+    A file cut short (its writer killed mid-record) is read up to its last whole record; one
+    that fails before its end (a chunk's CRC, a schema, a record that does not parse) is
+    refused. The reader and its decoders raise many kinds of error, each taken here.
+    """
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
-    with open(bag_file(folder), "rb") as stream:
-        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
+    path = bag_file(folder)
+    with open(path, "rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        reader = NonSeekingReader(stream, validate_crcs=True,
+                                  decoder_factories=[DecoderFactory()])
         try:
             for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
                 yield channel.topic, message.log_time, decoded
-        except (McapError, EOFError, ValueError):
-            return  # the writer was killed mid-record: everything before it was yielded
+        except Exception as error:
+            if stream.tell() >= size:
+                return   # cut short: everything before the cut was yielded
+            raise InputError(f"bag: {path} is corrupt before byte {stream.tell()} of {size} "
+                             f"({type(error).__name__}: {error})") from None
 
 
 @dataclass
