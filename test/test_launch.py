@@ -119,6 +119,16 @@ def test_a_namespace_pattern_that_is_not_a_ros_namespace_is_refused_before_any_p
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("domain_id", [-1, 233, 300])
+def test_a_domain_id_outside_dds_port_mapping_is_refused_before_any_process(tmp_path, domain_id):
+    """Seen: 300 ended the supervisor with an empty error; -1 ran, in no domain of its own."""
+    config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
+                               switch_every=1, steps=5, seed=1))
+    with pytest.raises(InputError, match=r"domain id: must be in 0\.\.232"):
+        run(config, RunOptions(out=tmp_path / "out", domain_id=domain_id))
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_start_that_discovery_never_completes_is_retried_once_and_reported(tmp_path):
     """
     Retry a start that fails, once: agent 4 never comes (this host does not run it).
