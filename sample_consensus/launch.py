@@ -89,6 +89,8 @@ class RunOptions:
 
 NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 
+#: The largest ROS domain id: Fast DDS's ports (7400 + 250 id + ...) must fit in 16 bits.
+MAX_DOMAIN_ID = 232
 #: One lock file per ROS domain id: whoever holds the lock has the domain to itself on this host.
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "sample_consensus_domains"
 
@@ -389,6 +391,9 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     """
     if options.namespace:
         agent_namespace(options.namespace, 0)   # refused before any process starts
+    if options.domain_id is not None and not 0 <= options.domain_id <= MAX_DOMAIN_ID:
+        raise InputError(f"domain id: must be in 0..{MAX_DOMAIN_ID}, where DDS's default port "
+                         f"mapping ends (got {options.domain_id})")
     created = [path for path in (options.out, options.record) if path and not Path(path).exists()]
     failed_starts = []
     domain_id, lock = (
