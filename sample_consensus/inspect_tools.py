@@ -185,7 +185,14 @@ def echo(topic: str, count: int | None, wait: float, limit: int | None, out=sys.
 
 
 class _TeamView:
-    """What `watch` shows, updated from the system's messages."""
+    """
+    What `watch` shows, updated from the system's messages.
+
+    It keeps the stamps of the newest KEPT_INSTANTS samples and the states of as many instants:
+    a sender flooding distinct stamps cannot make it grow.
+    """
+
+    KEPT_INSTANTS = 64
 
     def __init__(self):
         self.config = None
@@ -220,11 +227,15 @@ class _TeamView:
 
     def on_sample(self, msg) -> None:
         self.arrived("sample")
-        k, stamp, topology_id = protocol.decode_sample(msg)
+        try:
+            k, stamp, topology_id = protocol.decode_sample(msg)
+        except InputError:
+            return
         if topology_id != self.topology_id:
             self.topology_id, self.last_switch = topology_id, k
         self.sample = k
         self.stamps[stamp] = k
+        _keep_newest(self.stamps, self.KEPT_INSTANTS)
 
     def on_state(self, msg) -> None:
         self.arrived("states")
@@ -236,6 +247,7 @@ class _TeamView:
             return
         states = self.states.setdefault(stamp, {})
         states.update(decoded)
+        _keep_newest(self.states, self.KEPT_INSTANTS)
         if len(states) == self.config.agents:
             self.last_complete = (stamp, states)
             for old in [s for s in self.states if s < stamp]:
@@ -277,6 +289,12 @@ class _TeamView:
             if n > 20:
                 lines.append(f"... {n - 20} more agents")
         return "\n".join(lines)
+
+
+def _keep_newest(entries: dict, count: int) -> None:
+    """Drop the entries first put in until ``count`` are left."""
+    while len(entries) > count:
+        del entries[next(iter(entries))]
 
 
 def watch(duration: float | None, interval: float, plain: bool, out=sys.stdout) -> int:
