@@ -132,6 +132,15 @@ def test_analysis_from_the_bag_agrees_with_the_simulator(recorded):
     np.testing.assert_allclose(report["lyapunov"], expected.lyapunov[0], rtol=1e-9)
 
 
+def _copy_to_change(bag, tmp_path):
+    """Return a copy of ``bag``'s folder, its MCAP file in it and the original file's bytes."""
+    copy = tmp_path / bag.name
+    copy.mkdir()
+    (copy / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    original = next(bag.glob("*.mcap"))
+    return copy, copy / original.name, original.read_bytes()
+
+
 def test_a_bag_cut_at_any_byte_is_read_to_its_last_whole_record_or_refused(recorded, tmp_path):
     """
     A writer killed mid-write leaves the file cut anywhere: analysis reads it or says why.
@@ -140,14 +149,9 @@ def test_a_bag_cut_at_any_byte_is_read_to_its_last_whole_record_or_refused(recor
     """
     from sample_consensus.errors import InputError
 
-    _, bag, _ = recorded
-    file = next(bag.glob("*.mcap"))
-    whole = file.read_bytes()
-    cut = tmp_path / bag.name
-    cut.mkdir()
-    (cut / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    cut, file, whole = _copy_to_change(recorded[1], tmp_path)
     for size in range(0, len(whole), max(1, len(whole) // 300)):
-        (cut / file.name).write_bytes(whole[:size])
+        file.write_bytes(whole[:size])
         try:
             read_run(cut)
         except InputError as error:   # too little left, never "corrupt"
@@ -162,19 +166,14 @@ def test_a_bag_with_bytes_changed_is_analyzed_or_refused_with_the_reason(recorde
     """
     from sample_consensus.errors import InputError
 
-    _, bag, _ = recorded
-    file = next(bag.glob("*.mcap"))
-    whole = file.read_bytes()
-    changed = tmp_path / bag.name
-    changed.mkdir()
-    (changed / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    changed, file, whole = _copy_to_change(recorded[1], tmp_path)
     refused = 0
     for seed in range(80):
         rng = np.random.default_rng(seed)
         data = bytearray(whole)
         for place in rng.integers(0, len(data), size=1 + seed % 3):
             data[place] ^= int(rng.integers(1, 256))
-        (changed / file.name).write_bytes(bytes(data))
+        file.write_bytes(bytes(data))
         try:
             analyze(changed)
         except InputError as error:
