@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -167,9 +168,12 @@ def test_a_lost_agent_stuck_past_the_end_is_ended_without_failing_the_run(tmp_pa
         supervisor = _start(children, "supervisor", ["true"], env, tmp_path)
         _start(children, "agent_1", ["sleep", "60"], env, tmp_path, agent_ids=[1])
         options = RunOptions(out=tmp_path, supervisor_timeout=0.5)
-        assert _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json") is None
+        started = threading.Event()
+        started.set()    # sample 0 was complete
+        summary = tmp_path / "summary.json"
+        assert _wait_for_the_end(children, supervisor, options, summary, started) is None
         _start(children, "agent_2", ["sleep", "60"], env, tmp_path, agent_ids=[2])
-        failure = _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json")
+        failure = _wait_for_the_end(children, supervisor, options, summary, started)
         assert failure == "agent_2 still running 10 s after the run finished"
     finally:
         stop_children(children, grace=2.0)
