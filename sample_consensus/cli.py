@@ -19,7 +19,8 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
-from .lockstep import AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT, TRANSPORTS
+from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT, SUPERVISOR_TIMEOUT,
+                       TRANSPORTS)
 from .models import is_double_integrator
 from .robots import DEFAULT_ROBOTS
 
@@ -565,6 +566,9 @@ def cmd_run(args) -> int:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
     if not args.agent_timeout > 0:
         raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
+    if not args.supervisor_timeout > 0:
+        raise InputError(
+            f"--supervisor-timeout: must be > 0 s (got {args.supervisor_timeout})")
     if args.transport == "shm" and args.agent_timeout < MIN_SHM_AGENT_TIMEOUT:
         raise InputError(
             f"--agent-timeout: at least {MIN_SHM_AGENT_TIMEOUT} s over shared memory (got "
@@ -600,6 +604,7 @@ def cmd_run(args) -> int:
         record=Path(args.record) if args.record else None,
         on_agent_loss=args.on_agent_loss,
         agent_timeout=args.agent_timeout,
+        supervisor_timeout=args.supervisor_timeout,
         agent_ids=agent_ids,
         supervisor=supervisor_here,
         static_peers=args.static_peers,
@@ -846,6 +851,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--agent-timeout", type=_finite, default=AGENT_TIMEOUT,
                    help=f"s without an agent's state before it is lost (default {AGENT_TIMEOUT})")
+    p.add_argument("--supervisor-timeout", type=_finite, default=SUPERVISOR_TIMEOUT,
+                   help="s without a message from the supervisor before the agents hold zero "
+                        f"input and stop (default {SUPERVISOR_TIMEOUT})")
     p.add_argument(
         "--only-agents",
         metavar="IDS",

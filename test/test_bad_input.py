@@ -94,6 +94,8 @@ def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
     (["--time-scale", "-1"], "--time-scale: must be >= 0"),
     (["--agent-timeout", "1.0", "--transport", "shm"],
      "--agent-timeout: at least 1.5 s over shared memory"),
+    (["--supervisor-timeout", "0"], "--supervisor-timeout: must be > 0 s"),
+    (["--supervisor-timeout", "nan"], "--supervisor-timeout: must be a finite number"),
     (["--robots", "accel"], "--robots: only with --plant simulated"),
     (["--plant", "simulated", "--robots", "tank"], "--robots: kinds of accel, velocity"),
 ])
