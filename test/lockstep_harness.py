@@ -27,6 +27,7 @@ from sample_consensus.dynamics import seconds
 from sample_consensus.lockstep import (
     ALIVE,
     RUN_STATUS_PERIOD,
+    STATES_TOPIC,
     Drop,
     Ended,
     HoldInput,
@@ -195,6 +196,16 @@ class Network:
                 actions = host.on_state(*message.payload)
         self._deliver_actions(reader, actions)
 
+    def graph(self) -> dict[str, list[str]]:
+        """
+        The states topic's publishers as the supervisor's graph shows them.
+
+        A host that is done has ended its process and left the graph; a crashed one stays (a
+        killed process's endpoints stay until its lease ends).
+        """
+        return {STATES_TOPIC: [f"/{agent_name(i)}" for i, h in self.host_of.items()
+                               if not self.hosts[h].done]}
+
     def tick(self, endpoint) -> None:
         if endpoint == SUPERVISOR:
             for _ in range(self.flood):   # a flooder's states, of no agent of the team
@@ -206,7 +217,7 @@ class Network:
             )
             if self.now - self.last_heartbeat >= RUN_STATUS_PERIOD:
                 self.last_heartbeat = self.now
-                self._deliver_actions(SUPERVISOR, self.supervisor.on_heartbeat({}))
+                self._deliver_actions(SUPERVISOR, self.supervisor.on_heartbeat(self.graph()))
             return
         host = self.hosts[endpoint]
         actions = host.on_tick(self.now)

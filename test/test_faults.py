@@ -349,6 +349,35 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
         end(launcher, str(tmp_path))
 
 
+def test_agents_that_gave_up_on_a_frozen_supervisor_end_the_run_saying_why(tmp_path):
+    """
+    SIGSTOP the supervisor 2.0 s, past the agents' supervisor timeout (1.0 s): the run ends.
+
+    Every agent holds zero and stops while it is frozen. On its resume it must say so, soon:
+    before, it took the silence for its own deafness, waited its stall bound (10 s after its
+    recovery) and said "no agent heard", and the agents' words were nowhere in the failure
+    (seen in CI: the supervisor frozen 2.5 s, the agents' timeout 3 s run out all the same).
+    """
+    config = _write_config(tmp_path, 1500)
+    launcher, out = _launch(tmp_path, config, "--supervisor-timeout", "1.0")
+    try:
+        _wait_until_running(out)
+        _freeze(_pid_of("sample_consensus.supervisor", tmp_path), 2.0)
+        resumed = time.monotonic()
+        _, stderr = launcher.communicate(timeout=120)
+        assert launcher.returncode == 1
+        assert "supervisor silent for 1.0 s" in stderr, stderr[-2000:]    # the agents' own words
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "aborted"
+        # their last reports, or (if the transport lost them) the graph the team left
+        assert ("supervisor silent for 1.0 s" in summary["reason"]
+                or "every agent process of the team ended" in summary["reason"]), summary["reason"]
+        assert time.monotonic() - resumed < 10.0       # well before the stall bound
+        assert processes_mentioning(str(tmp_path)) == []
+    finally:
+        end(launcher, str(tmp_path))
+
+
 @pytest.mark.parametrize("seconds", [4.0, 8.0])
 def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing(
         tmp_path, seconds):

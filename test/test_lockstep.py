@@ -747,6 +747,32 @@ def test_a_dead_supervisor_leaves_every_agent_holding_zero(seed):
     assert net.now - died[0] <= timeout + RUN_STATUS_PERIOD + 0.1   # the last one gave up by then
 
 
+def test_a_team_that_gave_up_on_a_frozen_supervisor_ends_the_run_once_it_has_recovered():
+    """
+    The CI failure: the supervisor frozen past the agents' supervisor timeout.
+
+    Every agent holds zero and its process ends; their last reports are lost (the writers went
+    before the frozen reader took them, as Fast DDS may do). No state writer of the team is left
+    in the graph: once it has resumed and recovered, the supervisor ends the run saying so.
+    Before, it took the silence for its own deafness, waited its stall bound (10 s awake) and
+    said "no agent heard".
+    """
+    config = team(4, steps=400)
+    net = network(config, supervisor_timeout=1.0)
+
+    def lose_their_last_reports(n):
+        for key in [key for key in n.channels if key[1] == SUPERVISOR]:
+            del n.channels[key]
+
+    record = net.run(seeded(1), faults=[*freeze(SUPERVISOR, 1.0, 2.0),
+                                        (2.9, lose_their_last_reports)])
+    assert all(machine.failure for host in net.hosts for machine in host.agents)
+    assert record.ended["outcome"] == "aborted"
+    assert "every agent process of the team ended" in record.ended["reason"]
+    assert "stalled 2.0 s" in record.ended["reason"]
+    assert net.now <= 3.0 + RESUME_RECOVERY + 3 * RUN_STATUS_PERIOD
+
+
 @pytest.mark.parametrize("phase", [Phase.FINISHED, Phase.ABORTED])
 def test_a_final_status_of_another_run_ends_nobody(phase):
     """Latched before the run (an old supervisor, a forger), then repeated mid-run: ignored."""
