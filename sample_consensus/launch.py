@@ -582,12 +582,17 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
                 return (f"{child.name} exited with {child.process.returncode} before sample 0: "
                         f"{child.tail()}")
             time.sleep(0.05)
+        # an agent's words (why it stopped) may never have reached the supervisor
+        failed = [c for c in others if c.agent_ids and c.process.poll()]
         # agents end on the supervisor's final status, or on its silence after supervisor_timeout
         deadline = time.monotonic() + options.supervisor_timeout + 10.0
         while time.monotonic() < deadline and any(c.process.poll() is None for c in others):
             time.sleep(0.05)
         if supervisor.process.returncode != 0:
-            return f"supervisor exited with {supervisor.process.returncode}: {supervisor.tail()}"
+            before = (f"; before it, {failed[0].name} exited with {failed[0].process.returncode}: "
+                      f"{failed[0].tail()}" if failed else "")
+            return (f"supervisor exited with {supervisor.process.returncode}: "
+                    f"{supervisor.tail()}{before}")
     else:
         while any(c.process.poll() is None for c in others):
             time.sleep(0.05)

@@ -158,7 +158,7 @@ class SupervisorNode(Node):
 
     def _heartbeat(self) -> None:
         publishers = protocol.publishers_by_topic(self, WATCHED_TOPICS) if not self.done else {}
-        self._apply(self.machine.on_heartbeat(publishers))
+        self._apply(self.machine.on_heartbeat(publishers, self.seconds()))
 
     def _on_agent_status(self, msg: DiagnosticStatus) -> None:
         level = protocol.status_level(msg)

@@ -217,7 +217,8 @@ class Network:
             )
             if self.now - self.last_heartbeat >= RUN_STATUS_PERIOD:
                 self.last_heartbeat = self.now
-                self._deliver_actions(SUPERVISOR, self.supervisor.on_heartbeat(self.graph()))
+                self._deliver_actions(SUPERVISOR, self.supervisor.on_heartbeat(self.graph(),
+                                                                               self.now))
             return
         host = self.hosts[endpoint]
         actions = host.on_tick(self.now)

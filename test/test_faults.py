@@ -139,11 +139,11 @@ def test_a_publisher_whose_name_is_not_discovered_yet_is_foreign_only_if_it_stay
     topic = protocol.STATES_TOPIC
     named = [f"/agent_{i}" for i in range(5)]
     for _ in range(UNNAMED_CHECKS - 1):
-        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]})
+        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]}, 1.0)
     assert supervisor.events == []                       # discovery may still bring its name
-    supervisor.on_heartbeat({topic: named})              # it did: nothing to report
+    supervisor.on_heartbeat({topic: named}, 1.0)         # it did: nothing to report
     for _ in range(UNNAMED_CHECKS):
-        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]})
+        supervisor.on_heartbeat({topic: named + [UNNAMED_NODE]}, 1.0)
     assert [e["node"] for e in supervisor.events] == [UNNAMED_NODE]  # nameless for good: foreign
 
 
@@ -323,10 +323,13 @@ def test_a_supervisor_frozen_longer_than_the_agent_timeout_loses_nobody(tmp_path
     SIGSTOP the supervisor 2.5 s (agent timeout 2.0 s): the run finishes equal to the simulator.
 
     Its own stall is nobody's silence: before the awake clock it dropped four healthy agents
-    (drop) or reported one lost (abort). 2.5 s stays below the agents' supervisor timeout (3 s).
+    (drop) or reported one lost (abort). The agents wait 6 s for a silent supervisor: with the
+    default 3 s, once in CI they had all heard nothing for 3 s by the time its messages came
+    after the resume, and stopped (what that does is the next test's).
     """
     config = _write_config(tmp_path, 1500)
-    launcher, out = _launch(tmp_path, config, "--on-agent-loss", policy, "--agent-timeout", "2.0")
+    launcher, out = _launch(tmp_path, config, "--on-agent-loss", policy, "--agent-timeout", "2.0",
+                            "--supervisor-timeout", "6.0")
     try:
         _wait_until_running(out)
         # its sockets keep what the team sends meanwhile (a datagram the kernel dropped would hold

@@ -236,8 +236,8 @@ def test_the_start_waits_until_every_reader_has_matched_every_process_s_state_wr
     supervisor.on_tick(0.3, 2, 2, 2)
     assert supervisor.phase == Phase.RUNNING
     # and the graph may show those two nodes on the states topic, no other
-    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1"]})
-    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1", "/agent_1"]})
+    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1"]}, 1.0)
+    supervisor.on_heartbeat({"/consensus/states": ["/agent_0", "/agent_host_1", "/agent_1"]}, 1.0)
     assert [e["node"] for e in supervisor.events if e["event"] == "foreign publisher"] == [
         "/agent_1"]
 

@@ -207,8 +207,15 @@ class AwakeClock:
         self.last_tick = now
         self.awake = 0.0
         self.recovering_until = now
+        self.longest_stall = 0.0                 # s, the longest gap between two ticks
+
+    @property
+    def recovering(self) -> bool:
+        """Whether the last tick fell in the recovery after a long stall."""
+        return self.last_tick < self.recovering_until
 
     def tick(self, now: float) -> float:
+        self.longest_stall = max(self.longest_stall, now - self.last_tick)
         if now - self.last_tick > LONG_STALL:   # counts as the longest gap, then recovers
             self.awake += min(now - self.last_tick, self.max_gap)
             self.recovering_until = now + self.recovery

@@ -33,10 +33,11 @@ from ..simulate import (SimulationResult, decreased_every_sample, state_disagree
 from ..state_layout import StateLayout
 from ..timing import MAX_RECORDS, timing_summary
 from ..topology import laplacian, nonzero_spectrum, random_topologies, validate_topology
-from . import (AGENT_TIMEOUT, ALIVE, LOSS_POLICIES, NOT_READY, READY, RUN_STATUS_TOPIC,
-               SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock,
-               Drop, Ended, Level, Log, Phase, Progress, PublishRunStatus, PublishSample,
-               PublishTopology, RunStatus, UNNAMED_NODE, agent_index, agent_name)
+from . import (AGENT_TIMEOUT, ALIVE, LONG_STALL, LOSS_POLICIES, NOT_READY, READY,
+               RUN_STATUS_TOPIC, SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT,
+               TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log, Phase, Progress,
+               PublishRunStatus, PublishSample, PublishTopology, RunStatus, UNNAMED_NODE,
+               agent_index, agent_name)
 
 #: Graph checks a publisher may stay nameless before it counts as foreign.
 UNNAMED_CHECKS = 4
@@ -115,6 +116,7 @@ class SupervisorMachine:
         self.foreign_publishers: set[tuple[str, str]] = set()
         # topic -> checks in a row with a nameless publisher
         self._unnamed_checks: dict[str, int] = {}
+        self._team_absent = 0                  # heartbeats in a row without the team's writers
         self.k = -1                                          # last sample published
         self._received = np.zeros(n, dtype=bool)     # whose state of sample k is in
         self._awaited = n                            # team members whose state of k is not
@@ -197,16 +199,40 @@ class SupervisorMachine:
             ) + self._check_for_lost_agents(now)
         return []
 
-    def on_heartbeat(self, publishers: dict[str, list[str]]) -> list:
+    def on_heartbeat(self, publishers: dict[str, list[str]], now: float) -> list:
         """
-        Repeat the running status and check the graph for foreign writers.
+        Repeat the running status and check the graph for foreign writers and for the team.
 
         Every RUN_STATUS_PERIOD: agents tell a silent supervisor from a slow one by the status;
-        ``publishers`` is the graph by topic.
+        ``publishers`` is the graph by topic (a topic missing from it is not known).
         """
         if self.phase != Phase.RUNNING:
             return []
+        if self._team_left_the_graph(publishers.get(STATES_TOPIC)):
+            stall = self.clock.longest_stall
+            return self._abort(now, (
+                f"every agent process of the team ended at sample {self.k} (no state writer of "
+                "the team is in the ROS graph)" + (
+                    f"; this supervisor had stalled {stall:.1f} s, and agents stop when the "
+                    "supervisor is silent for their supervisor_timeout" if stall > LONG_STALL
+                    else "")))
         return [self.status()] + self._check_foreign_publishers(publishers)
+
+    def _team_left_the_graph(self, writers: list[str] | None) -> bool:
+        """
+        Tell whether the graph has shown no state writer of the team at two heartbeats in a row.
+
+        A process that ends leaves the graph (a killed one stays until its lease ends): none of
+        the team can send a state again, and its last reports may have gone with it (they did,
+        its agents having given up on this supervisor during its own stall). Not judged while
+        the awake clock recovers from a stall: discovery may be catching up too.
+        """
+        if writers is None or UNNAMED_NODE in writers or self.clock.recovering:
+            self._team_absent = 0
+            return False
+        team = {self._state_writer(int(i)) for i in np.flatnonzero(self.active)}
+        self._team_absent = 0 if team & set(writers) else self._team_absent + 1
+        return self._team_absent >= 2
 
     def on_agent_status(
         self,
