@@ -249,6 +249,15 @@ def test_certify_cli_prints_todays_keys_and_the_delay(capsys):
     assert main(["certify", *flags, "--input-delay", "0.2", "--h-min", "0.1"]) == 2
 
 
+@pytest.mark.parametrize("delay", ["1.0", "2.0", "1e300"])
+def test_a_delay_bound_of_hmax_or_more_is_refused_in_its_own_name(delay, capsys):
+    """Not as an h_min the user never gave (h_min defaults to the delay bound)."""
+    flags = ["--gain", "0.0013", "0.032", "--hmax", "1", "--lambda-min", "5", "--lambda-max", "60"]
+    assert main(["certify", *flags, "--input-delay", delay]) == 2
+    error = capsys.readouterr().err
+    assert "--input-delay: must be < hmax = 1.0 s" in error and "h_min" not in error, error
+
+
 def test_simulate_with_a_delay_checks_v_of_the_augmented_state(tmp_path, capsys):
     path = tmp_path / "delayed.yaml"
     path.write_text("/**:\n  ros__parameters:\n    agents: 6\n    dimensions: 1\n    hmax: 1.0\n"
