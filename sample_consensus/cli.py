@@ -250,6 +250,8 @@ def _delay_region(args, region):
     from .delay import DelayRegion
 
     tau = 0.0 if args.input_delay is None else args.input_delay
+    if args.h_min is None and tau >= region.hmax:   # refused in its own name, not as h_min's
+        raise InputError(f"--input-delay: must be < hmax = {region.hmax} s (got {tau})")
     return DelayRegion(region, tau, tau if args.h_min is None else args.h_min)
 
 
