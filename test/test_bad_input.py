@@ -96,6 +96,8 @@ def test_more_processes_than_a_host_should_start_are_refused(tmp_path):
      "--agent-timeout: at least 1.5 s over shared memory"),
     (["--supervisor-timeout", "0"], "--supervisor-timeout: must be > 0 s"),
     (["--supervisor-timeout", "nan"], "--supervisor-timeout: must be a finite number"),
+    (["--domain-id", "233"], "--domain-id: must be in 0..232"),
+    (["--domain-id", "-1"], "--domain-id: must be in 0..232"),
     (["--robots", "accel"], "--robots: only with --plant simulated"),
     (["--plant", "simulated", "--robots", "tank"], "--robots: kinds of accel, velocity"),
 ])
