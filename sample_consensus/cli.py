@@ -552,7 +552,7 @@ def cmd_run(args) -> int:
 
     from .certificate import certify
     from .controller import agent_law
-    from .launch import RunOptions, run
+    from .launch import RunOptions, check_domain_id, run
 
     config = _load(args)
     robots = _robots(args)
@@ -585,6 +585,7 @@ def cmd_run(args) -> int:
     agent_ids, supervisor_here = _agents_here(args, config)
     if (args.only_agents or args.skip_agents) and args.domain_id is None:
         raise InputError("--domain-id: every host of a run must use the same one; give it")
+    check_domain_id(args.domain_id, "--domain-id")
     per_process = max(1, args.agents_per_process)
     processes = -(-len(agent_ids) // per_process) + supervisor_here + bool(args.record)
     if processes > MAX_PROCESSES:

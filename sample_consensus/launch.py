@@ -120,6 +120,13 @@ def reserve_domain_id():
     )
 
 
+def check_domain_id(domain_id: int | None, name: str = "domain id") -> None:
+    """Refuse a ROS domain id past DDS's default port mapping (None: the run reserves one)."""
+    if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
+        raise InputError(f"{name}: must be in 0..{MAX_DOMAIN_ID}, where DDS's default port "
+                         f"mapping ends (got {domain_id})")
+
+
 def discovery_profile(transport: str = TRANSPORTS[0], discovery_range: str = "SUBNET") -> Path:
     """
     Return the Fast DDS profile of a transport: UDP (held to the loopback on LOCALHOST), or shm.
@@ -391,9 +398,7 @@ def run(config: ExperimentConfig, options: RunOptions) -> dict:
     """
     if options.namespace:
         agent_namespace(options.namespace, 0)   # refused before any process starts
-    if options.domain_id is not None and not 0 <= options.domain_id <= MAX_DOMAIN_ID:
-        raise InputError(f"domain id: must be in 0..{MAX_DOMAIN_ID}, where DDS's default port "
-                         f"mapping ends (got {options.domain_id})")
+    check_domain_id(options.domain_id)
     created = [path for path in (options.out, options.record) if path and not Path(path).exists()]
     failed_starts = []
     domain_id, lock = (
