@@ -198,7 +198,7 @@ class Network:
 
     def graph(self) -> dict[str, list[str]]:
         """
-        The states topic's publishers as the supervisor's graph shows them.
+        Return the states topic's publishers as the supervisor's graph shows them.
 
         A host that is done has ended its process and left the graph; a crashed one stays (a
         killed process's endpoints stay until its lease ends).
