@@ -26,6 +26,11 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"
 
 
+def pytest_unconfigure(config):
+    """Let the session's domain id go: its lock file closed, not left to the interpreter's end."""
+    _SESSION_DOMAIN_LOCK.close()
+
+
 @pytest.fixture(scope="session", autouse=True)
 def no_shared_memory_left_behind():
     """Remove the Fast DDS segments of the processes some tests SIGKILL on purpose."""
