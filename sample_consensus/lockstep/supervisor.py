@@ -213,8 +213,9 @@ class SupervisorMachine:
             return self._abort(now, (
                 f"every agent process of the team ended at sample {self.k} (no state writer of "
                 "the team is in the ROS graph)" + (
-                    f"; this supervisor had stalled {stall:.1f} s, and agents stop when the "
-                    "supervisor is silent for their supervisor_timeout" if stall > LONG_STALL
+                    f"; this supervisor itself stalled {stall:.1f} s at the longest, and agents "
+                    "stop when the supervisor is silent for their supervisor_timeout"
+                    if stall > LONG_STALL
                     else "")))
         return [self.status()] + self._check_foreign_publishers(publishers)
 
