@@ -184,6 +184,32 @@ def test_a_lost_agent_stuck_past_the_end_is_ended_without_failing_the_run(tmp_pa
     assert all(child.process.poll() is not None for child in children)
 
 
+def test_an_agent_failing_once_sample_0_is_out_is_the_supervisor_s_to_judge(tmp_path):
+    """
+    The supervisor has said "starting sample 0", its first progress record is not read yet.
+
+    An agent process failing then is no start that failed: in drop mode the team goes on
+    without it. Before, the launcher ended the run "before sample 0" in that window.
+    """
+    children: list[Child] = []
+    env = dict(os.environ)
+    said = "echo '[INFO] [supervisor]: every agent is ready; starting sample 0' >&2; sleep 1"
+    try:
+        supervisor = _start(children, "supervisor", ["sh", "-c", said], env, tmp_path)
+        agent = _start(children, "agent_1", ["sh", "-c", "exit 1"], env, tmp_path, agent_ids=[1])
+        agent.process.wait(10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and "sample 0" not in supervisor.log.read_text():
+            time.sleep(0.01)
+        options = RunOptions(out=tmp_path, supervisor_timeout=0.5)
+        failure = _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json",
+                                    threading.Event())
+        assert supervisor.process.poll() == 0             # waited for the supervisor's end
+        assert failure.startswith("agent_1 exited with 1") and "before sample 0" not in failure
+    finally:
+        stop_children(children, grace=2.0)
+
+
 def test_a_child_that_ignores_every_signal_is_killed_and_says_where_it_hung(tmp_path):
     """The launcher's SIGUSR1 before SIGKILL makes a hung node's log hold its stack."""
     hung = ("import faulthandler, signal, time\n"
