@@ -29,8 +29,8 @@ from .config import ExperimentConfig
 from .errors import InputError
 from .robots import HAND_OFFSET, ROBOT_KINDS, hand_point
 from .schedule import initial_state
-from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, SUPERVISOR_START_TIMEOUT,
-                       SUPERVISOR_TIMEOUT, TRANSPORTS)
+from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, NOT_READY, STARTING,
+                       SUPERVISOR_START_TIMEOUT, SUPERVISOR_TIMEOUT, TRANSPORTS)
 
 
 #: A line in which a child says why it ended ("agent: agent_5: supervisor silent ..."), or the
@@ -307,13 +307,20 @@ def wait_until_started(out: Path, timeout: float = 60.0) -> None:
     Its log says so; TimeoutError after ``timeout`` s. For tests and benchmarks that act on a
     running team.
     """
-    log = out / "logs" / "supervisor.log"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if log.exists() and "starting sample 0" in log.read_text(errors="replace"):
+        if said_it_started(out / "logs" / "supervisor.log"):
             return
         time.sleep(0.05)
     raise TimeoutError(f"the run in {out} did not start within {timeout:.0f} s")
+
+
+def said_it_started(supervisor_log: Path) -> bool:
+    """Tell whether the supervisor's log says that it has published sample 0."""
+    try:
+        return STARTING in supervisor_log.read_text(errors="replace")
+    except OSError:
+        return False
 
 
 def processes_mentioning(text: str) -> list[int]:
@@ -370,17 +377,15 @@ def remove_stale_shared_memory() -> int:
     return removed
 
 
-def _read_progress(stream, callback, started: threading.Event) -> None:
-    """Pass the supervisor's progress records on; the first one says sample 0 is complete."""
+def _read_progress(stream, callback) -> None:
+    """Pass the supervisor's progress records on."""
     for line in iter(stream.readline, b""):
         try:
             record = json.loads(line)
         except ValueError:
             continue
-        if isinstance(record, dict) and "progress" in record:
-            started.set()
-            if callback is not None:
-                callback(record)
+        if isinstance(record, dict) and "progress" in record and callback is not None:
+            callback(record)
 
 
 #: Starts a run makes: one whose processes did not all discover each other within the start
@@ -456,7 +461,6 @@ def _run_once(
     )
 
     started_at = time.monotonic()
-    started = threading.Event()       # set once sample 0 is complete
     children: list[Child] = []
     reader = None
     try:
@@ -476,7 +480,7 @@ def _run_once(
                                 [*python, "sample_consensus.supervisor", *ros_args, *settings,
                                  *observers], env, logs, stdout=subprocess.PIPE)
             reader = threading.Thread(target=_read_progress,
-                                      args=(supervisor.process.stdout, options.progress, started),
+                                      args=(supervisor.process.stdout, options.progress),
                                       daemon=True)
             reader.start()
         if options.robots:
@@ -491,8 +495,7 @@ def _run_once(
                    [*python, "sample_consensus.agent", "--ids", ",".join(map(str, ids)), *ros_args,
                     *_parameters(supervisor_timeout=float(options.supervisor_timeout)), *placed,
                     *options.agent_ros_args], env, logs, agent_ids=ids)
-        failure = _wait_for_the_end(children, supervisor, options, out / "summary.json",
-                                    started)
+        failure = _wait_for_the_end(children, supervisor, options, out / "summary.json")
     finally:
         # agents first: their last command (stand still) must reach robots that still listen
         killed = stop_children([c for c in children if not c.robot])
@@ -570,19 +573,20 @@ def _robot_agent_arguments(options, ids) -> list[str]:
 
 
 def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: RunOptions,
-                      summary_path: Path, started: threading.Event) -> str | None:
+                      summary_path: Path) -> str | None:
     """
     Wait for the supervisor to decide the run (it detects lost agents itself, on any host).
 
     Then every other child (agents in the team, a recorder) must end by itself. Returns the
-    failure, or None. An agent process that fails before sample 0 ends the wait at once: the
-    supervisor would wait its whole start timeout for it, and a new start would fail alike.
+    failure, or None. An agent process that fails before the supervisor says it publishes
+    sample 0 ends the wait at once: the supervisor would wait its whole start timeout for it,
+    and a new start would fail alike.
     """
     others = [c for c in children if c is not supervisor and not c.robot]
     if supervisor is not None:
         while supervisor.process.poll() is None:
             failed = [c for c in others if c.agent_ids and c.process.poll()]
-            if failed and not started.is_set():
+            if failed and not said_it_started(supervisor.log):
                 child = failed[0]
                 return (f"{child.name} exited with {child.process.returncode} before sample 0: "
                         f"{child.tail()}")

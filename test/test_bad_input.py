@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -172,12 +171,10 @@ def test_a_lost_agent_stuck_past_the_end_is_ended_without_failing_the_run(tmp_pa
         supervisor = _start(children, "supervisor", ["true"], env, tmp_path)
         _start(children, "agent_1", ["sleep", "60"], env, tmp_path, agent_ids=[1])
         options = RunOptions(out=tmp_path, supervisor_timeout=0.5)
-        started = threading.Event()
-        started.set()    # sample 0 was complete
         summary = tmp_path / "summary.json"
-        assert _wait_for_the_end(children, supervisor, options, summary, started) is None
+        assert _wait_for_the_end(children, supervisor, options, summary) is None
         _start(children, "agent_2", ["sleep", "60"], env, tmp_path, agent_ids=[2])
-        failure = _wait_for_the_end(children, supervisor, options, summary, started)
+        failure = _wait_for_the_end(children, supervisor, options, summary)
         assert failure == "agent_2 still running 10 s after the run finished"
     finally:
         stop_children(children, grace=2.0)
@@ -202,8 +199,7 @@ def test_an_agent_failing_once_sample_0_is_out_is_the_supervisor_s_to_judge(tmp_
         while time.monotonic() < deadline and "sample 0" not in supervisor.log.read_text():
             time.sleep(0.01)
         options = RunOptions(out=tmp_path, supervisor_timeout=0.5)
-        failure = _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json",
-                                    threading.Event())
+        failure = _wait_for_the_end(children, supervisor, options, tmp_path / "summary.json")
         assert supervisor.process.poll() == 0             # waited for the supervisor's end
         assert failure.startswith("agent_1 exited with 1") and "before sample 0" not in failure
     finally:

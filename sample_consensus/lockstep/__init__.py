@@ -79,6 +79,8 @@ UNNAMED_NODE = "_NODE_NAME_UNKNOWN_"
 
 #: How the supervisor's reason for a start that discovery never completed begins.
 NOT_READY = "not every agent was ready"
+#: How the supervisor's log line that it publishes sample 0 ends (the launcher watches for it).
+STARTING = "starting sample 0"
 
 #: Agent status messages (``consensus/agent_status``) the supervisor acts on.
 READY = "ready"

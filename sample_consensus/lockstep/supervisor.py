@@ -34,10 +34,10 @@ from ..state_layout import StateLayout
 from ..timing import MAX_RECORDS, timing_summary
 from ..topology import laplacian, nonzero_spectrum, random_topologies, validate_topology
 from . import (AGENT_TIMEOUT, ALIVE, LONG_STALL, LOSS_POLICIES, NOT_READY, READY,
-               RUN_STATUS_TOPIC, SAMPLE_TOPIC, STATES_TOPIC, SUPERVISOR_START_TIMEOUT,
-               TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log, Phase, Progress,
-               PublishRunStatus, PublishSample, PublishTopology, RunStatus, UNNAMED_NODE,
-               agent_index, agent_name)
+               RUN_STATUS_TOPIC, SAMPLE_TOPIC, STARTING, STATES_TOPIC,
+               SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log,
+               Phase, Progress, PublishRunStatus, PublishSample, PublishTopology, RunStatus,
+               UNNAMED_NODE, agent_index, agent_name)
 
 #: Graph checks a publisher may stay nameless before it counts as foreign.
 UNNAMED_CHECKS = 4
@@ -410,7 +410,7 @@ class SupervisorMachine:
         self._started_wall = now
         self.phase = Phase.RUNNING
         return [
-            Log("info", f"every agent is ready after {self.clock.awake:.2f} s; starting sample 0"),
+            Log("info", f"every agent is ready after {self.clock.awake:.2f} s; {STARTING}"),
             self.status(),
             *self._publish_sample(0, now),
         ]
