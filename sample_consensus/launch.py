@@ -584,12 +584,15 @@ def _wait_for_the_end(children: list[Child], supervisor: Child | None, options: 
     """
     others = [c for c in children if c is not supervisor and not c.robot]
     if supervisor is not None:
+        started = False            # read from its log once an agent has failed, then kept
         while supervisor.process.poll() is None:
             failed = [c for c in others if c.agent_ids and c.process.poll()]
-            if failed and not said_it_started(supervisor.log):
-                child = failed[0]
-                return (f"{child.name} exited with {child.process.returncode} before sample 0: "
-                        f"{child.tail()}")
+            if failed and not started:
+                started = said_it_started(supervisor.log)
+                if not started:
+                    child = failed[0]
+                    return (f"{child.name} exited with {child.process.returncode} before "
+                            f"sample 0: {child.tail()}")
             time.sleep(0.05)
         # an agent's words (why it stopped) may never have reached the supervisor
         failed = [c for c in others if c.agent_ids and c.process.poll()]
