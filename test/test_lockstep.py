@@ -489,6 +489,23 @@ def test_streams_held_back_after_the_supervisors_stall_lose_nobody(recovery, mon
         assert record.ended["lost_agents"] == [0, 3]
 
 
+def test_the_supervisor_reports_its_own_long_stalls():
+    """
+    Frozen 2.0 s and 1.0 s: the report names the long one (its judgement skipped it and more).
+
+    A frozen agent not lost in a clean-clone CI run left a report without a word of why; a
+    stall of the supervisor's own is what the awake clock makes nobody's silence.
+    """
+    config = team(4, steps=400)
+    net = network(config, supervisor_timeout=5.0)
+    stalls = [*freeze(SUPERVISOR, 1.0, 2.0), *freeze(SUPERVISOR, 4.0, 1.0)]
+    record = net.run(seeded(1), faults=stalls)
+    assert record.ended["outcome"] == "finished"
+    stalls = [e for e in record.ended["events"] if e["event"] == "stalled"]
+    assert [round(e["seconds"], 1) for e in stalls] == [2.0]
+    assert stalls[0]["recovery_s"] == RESUME_RECOVERY
+
+
 def test_the_awake_clock_skips_a_stall_and_the_recovery_after_a_long_one():
     clock = AwakeClock(0.0, max_gap=0.25, recovery=3.0)
     ticks = [round(0.02 * i, 2) for i in range(1, 51)]          # 1 s of ticks: all awake
