@@ -56,6 +56,9 @@ STALL_TIMEOUTS = 5
 FLOOD_RATE = 200.0
 #: Flood episodes recorded in the report's events (later ones are only counted).
 FLOOD_EVENTS = 20
+#: The supervisor's own long stalls while running (no tick for over LONG_STALL), which its
+#: judgement skips with the recovery after them, recorded in the report's events.
+STALL_EVENTS = 20
 
 
 class SupervisorMachine:
@@ -132,6 +135,7 @@ class SupervisorMachine:
         self._refused = deque(maxlen=max(2, int(FLOOD_RATE * agent_timeout)))
         self._flooded_since: float | None = None
         self.floods = 0
+        self.stalls = 0                                      # long stalls recorded
         self._started_wall: float | None = None
         self.timing: list[tuple] = []                        # (agent, k, sampled ns, command ns)
         self._inputs: np.ndarray | None = None               # u_k of the last complete sample
@@ -176,7 +180,12 @@ class SupervisorMachine:
     def on_tick(self, now: float, sample_readers: int = 0, topology_readers: int = 0,
                 state_writers: int = 0) -> list:
         """Run the periodic check; while waiting, with the match counts of our endpoints."""
+        gap = now - self.clock.last_tick
         self.clock.tick(now)
+        if gap > LONG_STALL and self.phase == Phase.RUNNING and self.stalls < STALL_EVENTS:
+            self.stalls += 1
+            self.events.append({"sample": self.k, "event": "stalled", "seconds": round(gap, 3),
+                                "recovery_s": self.clock.recovery, "at": now})
         if self.phase == Phase.WAITING:
             expected = {agent_name(i) for i in range(self.config.agents)}
             if self._everyone_matched(expected, sample_readers, topology_readers, state_writers):
