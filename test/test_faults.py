@@ -21,6 +21,7 @@ from sample_consensus.design import controller
 from sample_consensus.errors import InputError
 from sample_consensus.launch import (RunOptions, child_environment, run_in_process,
                                      udp_receive_drops, wait_until_started)
+from sample_consensus.lockstep import RESUME_RECOVERY
 from sample_consensus.simulate import simulate
 from sample_consensus.spin import latest_shutdown_end
 from sample_consensus.state_layout import StateLayout
@@ -296,15 +297,19 @@ def test_killed_agent_is_dropped_and_the_rest_reach_consensus(tmp_path):
         end(launcher, str(tmp_path))
 
 
-def _freeze(pid, seconds):
+def _freeze(pid, seconds, until=lambda: True, longest=30.0):
     """
-    SIGSTOP a process for ``seconds``, then SIGCONT it, whatever happens meanwhile.
+    SIGSTOP a process for ``seconds`` and then until ``until()`` (``longest`` s more at most).
 
-    Return the datagrams the kernel dropped at its sockets until then (full receive buffers).
+    Then SIGCONT it, whatever happens meanwhile. Return the datagrams the kernel dropped at its
+    sockets until then (full receive buffers).
     """
     os.kill(pid, signal.SIGSTOP)
     try:
         time.sleep(seconds)
+        deadline = time.monotonic() + longest
+        while not until() and time.monotonic() < deadline:
+            time.sleep(0.05)
         return udp_receive_drops(pid)
     finally:
         os.kill(pid, signal.SIGCONT)
@@ -393,7 +398,10 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     it was frozen (it acknowledged nothing), from a sample beyond the next one; if the
     supervisor's stream stays held back after the resume (seen once: over 6 s), from the
     team's states far ahead of it once the supervisor has been unheard for its timeout; or
-    from the run's end: always without an error.
+    from the run's end: always without an error. It stays frozen until the supervisor has lost
+    it: a stall of the supervisor's own is skipped by its judgement, with the 3.5 s after it
+    (seen once in a clean-clone CI run: agent 3 frozen 4 s was not lost, and the run finished
+    with it).
     """
     config = _write_config(tmp_path, 1500)
     launcher, out = _launch(tmp_path, config, "--on-agent-loss", "drop", "--agent-timeout", "2.0",
@@ -401,8 +409,9 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     try:
         _wait_until_running(out)
         frozen = _pid_of("--ids 3 ", tmp_path)
+        log = out / "logs" / "supervisor.log"
         # the team goes on at full rate: with the system's default buffers, thousands were lost
-        assert _freeze(frozen, seconds) == 0
+        assert _freeze(frozen, seconds, until=lambda: "lost agent_3" in log.read_text()) == 0
         _, stderr = launcher.communicate(timeout=120)
         assert launcher.returncode == 0, stderr[-2000:]
         summary = json.loads((out / "summary.json").read_text())
@@ -490,12 +499,16 @@ def test_killed_supervisor_agents_hold_zero_input_and_exit(tmp_path):
             agent.wait(timeout=30)
         elapsed = time.monotonic() - killed_at
         # supervisor_timeout, the 0.5 s heartbeat and a margin; then the teardown, which Fast
-        # DDS can hang (see AGENT_SHUTDOWN_TIMEOUT) until the watchdog ends the process
+        # DDS can hang (see AGENT_SHUTDOWN_TIMEOUT) until the watchdog ends the process; and one
+        # stall of an agent's own of up to 2 s, which its awake clock skips with the recovery
+        # after it (seen once in a clean-clone CI run: 8.4 s, the minute another test's
+        # supervisor did not judge a frozen agent)
         teardown = latest_shutdown_end(AGENT_SHUTDOWN_TIMEOUT)
-        assert elapsed < 2.0 + 2.0 + teardown
-        for agent in agents:
+        said = [agent.stderr.read() for agent in agents]
+        assert elapsed < 2.0 + 2.0 + teardown + 2.0 + RESUME_RECOVERY, said
+        for agent, words in zip(agents, said):
             assert agent.returncode == 1
-            assert "supervisor silent for 2.0 s; holding zero input" in agent.stderr.read()
+            assert "supervisor silent for 2.0 s; holding zero input" in words
     finally:
         for process in [supervisor, *agents]:
             if process.poll() is None:
