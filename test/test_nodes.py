@@ -117,7 +117,7 @@ def test_a_foreign_agent_written_from_the_readme_joins_the_team_and_changes_no_b
         np.testing.assert_array_equal(mixed.trajectories()[key], ours.trajectories()[key])
     assert_matches_simulator(mixed, config)   # and both are the simulator's, bit for bit
     assert mixed.report["lost_agents"] == []
-    assert [e for e in mixed.report["events"] if e["event"] != "stalled"] == []   # the machine's
+    assert [e for e in mixed.report["events"] if e["event"] != "stalled"] == []   # its own, said
 
 
 def test_topology_switching_at_every_sample_is_applied_at_that_sample():
