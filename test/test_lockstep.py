@@ -489,6 +489,25 @@ def test_streams_held_back_after_the_supervisors_stall_lose_nobody(recovery, mon
         assert record.ended["lost_agents"] == [0, 3]
 
 
+def test_a_stream_held_back_past_the_writer_s_next_heartbeat_loses_nobody():
+    """
+    A clean-clone CI run: frozen 2.5 s, the supervisor lost agent 3, unheard 5.25 s after resuming.
+
+    A repair that misses the writer's first heartbeat after the resume waits for its next one
+    (Fast DDS's period: 3 s). Here host 3's stream stays queued until 6.0 s after the resume.
+    """
+    config = team(6, steps=400)
+    net = network(config, policy="drop", supervisor_timeout=8.0)
+
+    def hold_back(n):
+        n.held[(3, SUPERVISOR)] = n.now + 6.0
+
+    record = net.run(seeded(2), faults=[*freeze(SUPERVISOR, 1.0, 2.5, first_tick=True),
+                                        (3.5, hold_back)])
+    assert record.ended["outcome"] == "finished" and record.ended["lost_agents"] == []
+    assert_inputs_match_reference(config, record)
+
+
 def test_the_supervisor_reports_its_own_long_stalls():
     """
     Frozen 2.0 s and 1.0 s: the report names the long one (its judgement skipped it and more).
