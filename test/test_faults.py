@@ -380,7 +380,8 @@ def test_agents_that_gave_up_on_a_frozen_supervisor_end_the_run_saying_why(tmp_p
         # their last reports, or (if the transport lost them) the graph the team left
         assert ("supervisor silent for 1.0 s" in summary["reason"]
                 or "every agent process of the team ended" in summary["reason"]), summary["reason"]
-        assert time.monotonic() - resumed < 10.0       # well before the stall bound
+        # its recovery and two heartbeats, well before the stall bound (10 s after the recovery)
+        assert time.monotonic() - resumed < RESUME_RECOVERY + 5.0
         assert processes_mentioning(str(tmp_path)) == []
     finally:
         end(launcher, str(tmp_path))
@@ -399,7 +400,7 @@ def test_an_agent_frozen_past_the_timeout_is_dropped_and_its_resume_ends_nothing
     supervisor's stream stays held back after the resume (seen once: over 6 s), from the
     team's states far ahead of it once the supervisor has been unheard for its timeout; or
     from the run's end: always without an error. It stays frozen until the supervisor has lost
-    it: a stall of the supervisor's own is skipped by its judgement, with the 3.5 s after it
+    it: a stall of the supervisor's own is skipped by its judgement, with the recovery after it
     (seen once in a clean-clone CI run: agent 3 frozen 4 s was not lost, and the run finished
     with it).
     """

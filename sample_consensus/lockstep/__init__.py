@@ -59,8 +59,11 @@ MAX_AWAKE_GAP = 0.25
 #: killed supervisor wait 3.5 s longer before they stopped. What a reader's full buffer dropped
 #: waits for its writer's next heartbeat (3 s); the launcher's UDP profiles take 4 MiB receive
 #: buffers against that, but shared memory and a user's own profile may not, so the recovery stays.
+#: A repair that misses the writer's first heartbeat after the resume waits for its next one: in
+#: a clean-clone CI run the supervisor, frozen 2.5 s, lost agent 3 unheard 5.25 s after it
+#: resumed (with 3.5 s). So the recovery covers two heartbeat periods.
 LONG_STALL = 1.5
-RESUME_RECOVERY = 3.5
+RESUME_RECOVERY = 6.5
 #: What the supervisor does with a lost agent: end the run, or rebuild the team without it.
 LOSS_POLICIES = ("abort", "drop")
 
