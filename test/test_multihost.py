@@ -110,6 +110,21 @@ def test_three_hosts_reproduce_the_reference_simulator(tmp_path):
     assert processes_mentioning(str(tmp_path)) == []
 
 
+def test_routed_hosts_need_no_tool_outside_a_plain_user_s_path(monkeypatch):
+    """
+    A plain user's PATH has no /usr/sbin: the router's forwarding must still be switched on.
+
+    It failed with CalledProcessError from `ip netns exec ... sysctl` (sysctl is in /usr/sbin).
+    """
+    monkeypatch.setenv("PATH", "/usr/local/bin:/usr/bin:/bin")
+    prefix = f"sc{os.getpid() % 10000}p"
+    with routed_hosts(2, prefix):
+        forwarding = subprocess.run(
+            in_namespace(f"{prefix}_r", ["/bin/cat", "/proc/sys/net/ipv4/ip_forward"]),
+            capture_output=True, text=True, timeout=30, check=True)
+    assert forwarding.stdout.strip() == "1"
+
+
 @pytest.mark.parametrize("policy", ["abort", "drop"])
 def test_a_cut_link_is_detected_and_handled_by_the_policy(tmp_path, policy):
     prefix = f"sc{os.getpid() % 10000}{policy[0]}"
