@@ -12,14 +12,31 @@ with a per-run prefix and removed on exit, also on failure.
 
 import contextlib
 import os
+import shutil
 import subprocess
+
+#: Where the system keeps administration tools that a plain user's PATH leaves out.
+SYSTEM_TOOL_DIRS = "/usr/sbin:/sbin"
+
+
+def ip_tool() -> str:
+    """Return iproute2's ``ip``, on PATH or in the system's tool folders; OSError if neither."""
+    found = shutil.which("ip") or shutil.which("ip", path=SYSTEM_TOOL_DIRS)
+    if found is None:
+        raise OSError(f"iproute2's ip is neither on PATH nor in {SYSTEM_TOOL_DIRS}")
+    return found
 
 
 def _ip(*args, namespace=None, check=True):
-    command = (
-        ["ip", *args] if namespace is None else ["ip", "netns", "exec", namespace, "ip", *args]
-    )
+    command = [ip_tool(), *args] if namespace is None else in_namespace(namespace, ["ip", *args])
     return subprocess.run(command, capture_output=True, text=True, timeout=30, check=check)
+
+
+def _forward_ipv4(namespace: str) -> None:
+    """Switch IPv4 forwarding on inside ``namespace``: its /proc/sys is the namespace's own."""
+    subprocess.run(in_namespace(namespace, ["/bin/sh", "-c",
+                                            "echo 1 > /proc/sys/net/ipv4/ip_forward"]),
+                   check=True, capture_output=True, timeout=30)
 
 
 def namespaces_supported() -> str | None:
@@ -27,13 +44,13 @@ def namespaces_supported() -> str | None:
     name = f"sc_probe_{os.getpid()}"
     try:
         probe = subprocess.run(
-            ["ip", "netns", "add", name], capture_output=True, text=True, timeout=30
+            [ip_tool(), "netns", "add", name], capture_output=True, text=True, timeout=30
         )
     except (OSError, subprocess.TimeoutExpired) as error:
         return f"ip netns unavailable: {error}"
     if probe.returncode != 0:
         return f"the kernel or our privileges refuse network namespaces: {probe.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+    subprocess.run([ip_tool(), "netns", "del", name], capture_output=True, timeout=30)
     return None
 
 
@@ -48,8 +65,7 @@ def routed_hosts(count: int, prefix: str):
             _ip("netns", "add", namespace)
             made.append(namespace)
             _ip("link", "set", "lo", "up", namespace=namespace)
-        subprocess.run(["ip", "netns", "exec", router, "sysctl", "-qw", "net.ipv4.ip_forward=1"],
-                       check=True, capture_output=True, timeout=30)
+        _forward_ipv4(router)
         for i, (namespace, address) in enumerate(hosts):
             host_end, router_end = f"{prefix[:6]}h{i}", f"{prefix[:6]}r{i}"
             _ip(
@@ -74,7 +90,8 @@ def routed_hosts(count: int, prefix: str):
         yield hosts
     finally:
         for namespace in made:  # deleting a namespace deletes the veth ends inside it
-            subprocess.run(["ip", "netns", "del", namespace], capture_output=True, timeout=30)
+            subprocess.run([ip_tool(), "netns", "del", namespace], capture_output=True,
+                           timeout=30)
 
 
 def cut_link(prefix: str, index: int) -> None:
@@ -83,4 +100,7 @@ def cut_link(prefix: str, index: int) -> None:
 
 
 def in_namespace(namespace: str, argv: list[str]) -> list[str]:
-    return ["ip", "netns", "exec", namespace, *argv]
+    """Return the command that runs ``argv`` in ``namespace`` (``ip`` there is iproute2's)."""
+    if argv[:1] == ["ip"]:
+        argv = [ip_tool(), *argv[1:]]
+    return [ip_tool(), "netns", "exec", namespace, *argv]
