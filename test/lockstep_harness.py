@@ -17,6 +17,7 @@ random generator or an exhaustive search).
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -71,6 +72,33 @@ class Record:
     ended: dict | None = None
 
 
+class Channels(dict):
+    """
+    (writer, reader) -> the queue of messages between them, kept in the adversary's order.
+
+    The adversary picks among the channels by their place in ``order`` (sorted by repr), which
+    is kept as channels come and go, not sorted again at every step.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.order: list[tuple[str, tuple]] = []       # (repr(key), key), sorted
+
+    def setdefault(self, key, default):
+        if key not in self:
+            self[key] = default
+        return self[key]
+
+    def __setitem__(self, key, queue) -> None:
+        if key not in self:
+            bisect.insort(self.order, (repr(key), key))
+        super().__setitem__(key, queue)
+
+    def __delitem__(self, key) -> None:
+        super().__delitem__(key)
+        del self.order[bisect.bisect_left(self.order, (repr(key), key))]
+
+
 class Network:
     """Supervisor + agent processes (``groups`` of agent ids) on a virtual network."""
 
@@ -88,7 +116,7 @@ class Network:
         self.supervisor = SupervisorMachine(config, now=0.0, **options)
         self.hosts = [HostMachine(config, ids, now=0.0, **(agent_options or {})) for ids in groups]
         self.host_of = {agent_id: h for h, ids in enumerate(groups) for agent_id in ids}
-        self.channels: dict[tuple, deque] = {}
+        self.channels = Channels()
         self.seq: dict[tuple, int] = {}
         self.dead: set = set()                   # endpoints: SUPERVISOR or a host index
         self.frozen: set = set()
@@ -237,11 +265,12 @@ class Network:
         return writer[1] if writer[0] == "host" else None
 
     def deliverable(self) -> list:
-        return sorted(
-            (key for key in self.channels if self.awake(key[1]) and key[1] not in self.deaf
-             and self.now >= self.held.get((self.writer_host(key[0]), key[1]), 0.0)),
-            key=repr,
-        )
+        """The channels whose next message may be delivered now, in the adversary's order."""
+        keys = [key for _, key in self.channels.order]
+        if not (self.dead or self.frozen or self.deaf or self.held):
+            return keys
+        return [key for key in keys if self.awake(key[1]) and key[1] not in self.deaf
+                and self.now >= self.held.get((self.writer_host(key[0]), key[1]), 0.0)]
 
     def overdue(self) -> list:
         """Messages that must be delivered before time may pass (their reader is awake)."""
@@ -253,8 +282,10 @@ class Network:
 
     def advance(self, dt: float) -> None:
         """Time passes by ``dt``; first every overdue message is delivered (in channel order)."""
-        while self.overdue():
-            self.deliver(self.overdue()[0])
+        overdue = self.overdue()
+        while overdue:
+            self.deliver(overdue[0])
+            overdue = self.overdue()
         self.now = round(self.now + dt, 9)
 
     def crash(self, endpoint, keep) -> None:
