@@ -21,7 +21,6 @@ u_{k-1} then never acts, and everything here hands over to certificate.py and sy
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +29,7 @@ from .certificate import Certificate, certify, spectral_norms
 from .design import Region
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
 from .errors import InputError
-from .synthesis import largest_rate
+from .synthesis import RateProgram, largest_rate
 
 
 @dataclass(frozen=True)
@@ -204,40 +203,7 @@ def _sdp_axes(delay_region: DelayRegion):
     return _axes(delay_region, 13, 5)
 
 
-class _RateProgram:
-    """
-    One SDP compiled once, solved for many rates alpha: rho^2 = exp(-2 alpha h) is a parameter.
-
-    ``decision`` maps the solved variables to what the caller keeps (Q, or K).
-    """
-
-    def __init__(self, variables, q, blocks, hs, decision, solver: str):
-        import cvxpy as cp
-
-        self._cp, self._hs, self._decision, self._solver = cp, hs, decision, solver
-        self._rho2 = cp.Parameter(hs.size, nonneg=True)
-        constraints = [v >> np.eye(v.shape[0]) for v in variables]
-        for i, mq in blocks:
-            block = cp.bmat([[self._rho2[i] * q, mq], [mq.T, q]])
-            constraints.append(0.5 * (block + block.T) >> 0)
-        self._problem = cp.Problem(cp.Minimize(sum(cp.trace(v) for v in variables)), constraints)
-
-    def __call__(self, alpha: float):
-        """Solve at rate alpha: the decision, or None if infeasible on the grid."""
-        self._rho2.value = np.exp(-2.0 * alpha * self._hs)
-        try:
-            with warnings.catch_warnings():
-                # 'optimal_inaccurate' is judged by the dense check
-                warnings.simplefilter("ignore")
-                self._problem.solve(solver=self._solver)
-        except self._cp.error.SolverError:
-            return None
-        if self._problem.status not in ("optimal", "optimal_inaccurate"):
-            return None
-        return self._decision()
-
-
-def _lyapunov_program(gain, delay_region, a, b, solver) -> _RateProgram | None:
+def _lyapunov_program(gain, delay_region, a, b, solver) -> RateProgram | None:
     """For a fixed K: Q = T T^T with M Q M^T <= exp(-2 alpha h) Q, i.e. [[rho^2 Q, M Q], ...]."""
     import cvxpy as cp
 
@@ -251,10 +217,10 @@ def _lyapunov_program(gain, delay_region, a, b, solver) -> _RateProgram | None:
         return None     # beyond float64: no quadratic V to search for
     blocks = [(i, closed[i, j, k] @ q) for i in range(hs.size) for j in range(taus.size)
               for k in range(2)]
-    return _RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
+    return RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
 
 
-def _synthesis_program(delay_region, a, b, solver) -> _RateProgram:
+def _synthesis_program(delay_region, a, b, solver) -> RateProgram:
     """
     Q = blkdiag(Q1, Q2) and Y = K Q1 make M Q linear in (Q1, Q2, Y): an LMI; K = Y Q1^-1.
 
@@ -279,7 +245,7 @@ def _synthesis_program(delay_region, a, b, solver) -> _RateProgram:
     def gain():
         return y.value @ np.linalg.inv(0.5 * (q1.value + q1.value.T))
 
-    return _RateProgram([q1, q2], q, blocks, hs, gain, solver)
+    return RateProgram([q1, q2], q, blocks, hs, gain, solver)
 
 
 def lyapunov_transform(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A,

@@ -69,38 +69,70 @@ class Synthesis:
         return self.verification.certified_rate - self.design_rate
 
 
-def _feasible(
-    alpha: float, hs: np.ndarray, region: Region, a: np.ndarray, b: np.ndarray, solver: str,
-    small_h: bool = True,
-):
+class RateProgram:
+    """
+    One SDP compiled once, solved for many rates alpha: rho^2 = exp(-2 alpha h) is a parameter.
+
+    Each block (i, X) is the LMI [[rho_i^2 Q, X], [X^T, Q]] >= 0 at grid point h_i (with X = M Q
+    it says M Q M^T <= rho_i^2 Q). ``limit(alpha)`` gives constraints in the rate itself (the
+    h -> 0 limit); ``decision`` maps the solved variables to what the caller keeps. cvxpy
+    compiles the problem once (DPP): compiling anew for each step of the bisection took over
+    nine tenths of a synthesis.
+    """
+
+    def __init__(self, variables, q, blocks, hs, decision, solver: str, limit=None):
+        import cvxpy as cp
+
+        self._cp, self._hs, self._decision, self._solver = cp, hs, decision, solver
+        self._rho2 = cp.Parameter(hs.size, nonneg=True)
+        self._alpha = cp.Parameter(nonneg=True)
+        constraints = [v >> np.eye(v.shape[0]) for v in variables]
+        for i, mq in blocks:
+            block = cp.bmat([[self._rho2[i] * q, mq], [mq.T, q]])
+            constraints.append(0.5 * (block + block.T) >> 0)
+        if limit is not None:
+            constraints += limit(self._alpha)
+        self._problem = cp.Problem(cp.Minimize(sum(cp.trace(v) for v in variables)), constraints)
+
+    def __call__(self, alpha: float):
+        """Solve at rate alpha: the decision, or None if infeasible on the grid."""
+        self._alpha.value = alpha
+        self._rho2.value = np.exp(-2.0 * alpha * self._hs)
+        try:
+            with warnings.catch_warnings():
+                # 'optimal_inaccurate' is judged by the dense check
+                warnings.simplefilter("ignore")
+                self._problem.solve(solver=self._solver)
+        except self._cp.error.SolverError:
+            return None
+        if self._problem.status not in ("optimal", "optimal_inaccurate"):
+            return None
+        return self._decision()
+
+
+def _synthesis_program(hs, region: Region, a, b, solver: str, small_h: bool) -> RateProgram:
+    """sigma_max(T^-1 S T) <= exp(-alpha h) at both ends of lambda, in (Q, Y); and as h -> 0."""
     import cvxpy as cp
 
     n, m = b.shape
     q = cp.Variable((n, n), symmetric=True)
     y = cp.Variable((m, n))
-    constraints = [q >> np.eye(n)]
     f, g = zoh(a, b, hs)
-    for lam in (region.lambda_min, region.lambda_max):
-        for k, h in enumerate(hs):
-            sq = f[k] @ q - lam * g[k] @ y
-            rho2 = float(np.exp(-2.0 * alpha * h))
-            block = cp.bmat([[rho2 * q, sq.T], [sq, q]])
-            constraints.append(0.5 * (block + block.T) >> 0)
-        if small_h:
+    lams = (region.lambda_min, region.lambda_max)
+    blocks = [(k, (f[k] @ q - lam * g[k] @ y).T) for lam in lams for k in range(hs.size)]
+
+    def limit(alpha):
+        """(A - lambda B K) Q + Q (A - lambda B K)^T <= -2 alpha Q at both ends of lambda."""
+        if not small_h:
+            return []
+        constraints = []
+        for lam in lams:
             closed = a @ q - lam * b @ y
-            lyap = closed + closed.T + 2.0 * alpha * q
-            constraints.append(0.5 * (lyap + lyap.T) << 0)
-    problem = cp.Problem(cp.Minimize(cp.trace(q)), constraints)
-    try:
-        with warnings.catch_warnings():
-            # 'optimal_inaccurate' is judged by the dense verification
-            warnings.simplefilter("ignore")
-            problem.solve(solver=solver)
-    except cp.error.SolverError:
-        return None
-    if problem.status not in ("optimal", "optimal_inaccurate") or q.value is None:
-        return None
-    return q.value, y.value
+            lyapunov = closed + closed.T + 2.0 * alpha * q
+            constraints.append(0.5 * (lyapunov + lyapunov.T) << 0)
+        return constraints
+
+    return RateProgram([q], q, blocks, hs, lambda: (q.value, y.value), solver, limit)
 
 
 def synthesize(region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B, grid_points: int = 40,
@@ -115,11 +147,7 @@ def synthesize(region: Region, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B, gri
     hs = hs[hs >= region.hmax * 1e-3]
     if h_min > 0:
         hs = np.unique(np.concatenate([[h_min], hs[hs > h_min]]))
-    small_h = h_min == 0
-
-    def feasible(alpha):
-        return _feasible(alpha, hs, region, a, b, solver, small_h)
-
+    feasible = _synthesis_program(hs, region, a, b, solver, small_h=h_min == 0)
     found = largest_rate(feasible, iterations)
     if found is None:
         raise InputError(
