@@ -265,7 +265,7 @@ class Network:
         return writer[1] if writer[0] == "host" else None
 
     def deliverable(self) -> list:
-        """The channels whose next message may be delivered now, in the adversary's order."""
+        """Return the channels whose next message may be delivered now, in the adversary's order."""
         keys = [key for _, key in self.channels.order]
         if not (self.dead or self.frozen or self.deaf or self.held):
             return keys

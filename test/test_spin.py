@@ -105,8 +105,12 @@ def test_a_second_run_of_the_same_nodes_handles_what_the_first_left_queued():
                 publisher.publish(Int64(data=sent[-1]))
         sender.create_timer(0.02, burst)
         with Spinner(context, [sender, receiver]) as spinner:
-            spinner.run(lambda: len(handled) >= 20)
-            assert len(handled) < len(sent), "the first run left nothing queued: no test"
+            # until a backlog is seen at the end of a slice (a loaded machine once handled all
+            # that had been sent by the first check, and left nothing to test)
+            deadline = time.monotonic() + 20.0
+            spinner.run(lambda: (len(handled) >= 20 and len(sent) - len(handled) >= 20)
+                        or time.monotonic() > deadline)
+            assert len(sent) - len(handled) >= 20, "the first run left nothing queued: no test"
             spinner.remove(sender)
             sender.destroy_node()
             deadline = time.monotonic() + 20.0
