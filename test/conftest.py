@@ -1,9 +1,15 @@
 """
-Shared fixtures.
+Shared fixtures, and the hypothesis profiles.
 
 ROS isolation (a domain of the session's own, localhost only) is set before any rclpy import: the
 session holds the lock of its domain id, so no other test session or run of this package on the
 host uses it meanwhile (a random id alone collided between parallel runs).
+
+Hypothesis profiles: ``ci`` (the default) gives each property the budget written at it with
+``examples(n)``, sized so that the whole suite runs in minutes; ``deep`` (``pytest
+--hypothesis-profile=deep``, run by ``tools/soak.sh``) gives ten times as many, with no deadline.
+The schedules that once found a bug are kept as explicit examples or plain tests, so they run
+whatever the draw.
 """
 
 import os
@@ -16,11 +22,28 @@ os.environ["ROS_DOMAIN_ID"] = str(SESSION_DOMAIN_ID)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 from sample_consensus.blas import one_blas_thread  # noqa: E402
 from sample_consensus.config import from_mapping  # noqa: E402
 
 one_blas_thread()   # the in-process nodes' certificates, as in their processes
+
+#: A property's examples under ci when it names no budget (hypothesis's own default), and the
+#: factor of the deep profile.
+CI_EXAMPLES, DEEP_FACTOR = 100, 10
+settings.register_profile(
+    "ci", max_examples=CI_EXAMPLES, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.register_profile(
+    "deep", parent=settings.get_profile("ci"), max_examples=DEEP_FACTOR * CI_EXAMPLES)
+settings.load_profile("ci")   # `pytest --hypothesis-profile=deep` loads another after this
+
+
+def examples(ci: int) -> int:
+    """Return a property's examples: ``ci`` under the ci profile, DEEP_FACTOR times under deep."""
+    return ci * settings.default.max_examples // CI_EXAMPLES
+
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"

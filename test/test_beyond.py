@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import examples
 from sample_consensus.certificate import certify, contraction_factor, sigma_max
 from sample_consensus.config import from_mapping
 from sample_consensus.controller import resolve_controller
@@ -78,7 +79,7 @@ def test_rigorous_check_catches_what_a_coarse_grid_misses():
     assert not certify(gain, transform, region).certified  # the refined grid sees it too
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(st.floats(0.01, 10.0), st.floats(0.01, 100.0), st.floats(1.0, 100.0))
 def test_rigorous_check_proves_algorithm_1_and_agrees_with_the_dense_grid(hmax, lambda_min, ratio):
     region = Region(hmax, lambda_min, lambda_min * ratio)

@@ -7,7 +7,7 @@ import yaml
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIG_DIR
+from conftest import CONFIG_DIR, examples
 from sample_consensus.config import KEYS, from_mapping, load_config
 from sample_consensus.errors import InputError
 
@@ -120,7 +120,7 @@ values = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.dictionaries(st.sampled_from(KEYS + ("extra",)), values))
 @example(changes={"hmax": 1.797693134862316e299})
 def test_any_mapping_gives_a_config_or_input_error(changes):

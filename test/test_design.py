@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import examples
 from sample_consensus.certificate import (
     certify,
     contraction_factor,
@@ -99,7 +100,7 @@ regions = st.builds(
 
 # A hang guard, not a speed target: 40 dense certificates took 270 s on a loaded machine.
 @pytest.mark.timeout(900)
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(regions)
 def test_designed_gain_is_certified_over_random_regions(region):
     design = design_gain(region)
@@ -111,7 +112,7 @@ def test_designed_gain_is_certified_over_random_regions(region):
     assert certificate.certified_rate > 0.0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(regions, st.floats(1e-6, 1.0), st.floats(0.0, 1.0))
 def test_gershgorin_bound_of_the_proof_holds_pointwise(region, h_fraction, lambda_fraction):
     """The paper's route: the four row/column sums of T^-1 S T are < 1, and bound sigma_max."""

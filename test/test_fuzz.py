@@ -10,6 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import MultiArrayDimension, UInt64MultiArray
 
+from conftest import examples
 from sample_consensus import protocol
 from sample_consensus.cdr import (decode_joint_state, decode_uint64_multi_array,
                                   encode_joint_state)
@@ -33,7 +34,7 @@ def _symmetric(n: int, weights) -> st.SearchStrategy:
 
 
 @pytest.mark.filterwarnings("error")     # an overflow is a check that did not see the input
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(
     st.one_of(
         st.lists(st.lists(floats, min_size=0, max_size=5), min_size=0, max_size=5),
@@ -70,7 +71,7 @@ yaml_text = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(yaml_text)
 def test_config_file_loader(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("fuzz") / "c.yaml"
@@ -82,7 +83,7 @@ def test_config_file_loader(tmp_path_factory, text):
     assert config.agents >= 2 and math.isfinite(config.hmax)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(st.text(max_size=300))
 def test_topology_file_loader(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("fuzz") / "t.yaml"
@@ -93,7 +94,7 @@ def test_topology_file_loader(tmp_path_factory, text):
         pass
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.lists(st.integers(0, 2**64 - 1), max_size=6))
 def test_sample_decoder(data):
     msg = UInt64MultiArray(data=data)
@@ -104,7 +105,7 @@ def test_sample_decoder(data):
     assert (k, stamp, topology) == tuple(data)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(
     st.text(max_size=12),
     st.integers(0, 8),
@@ -126,7 +127,7 @@ def test_topology_decoder(frame, height, width, encoding, step, data, bigendian)
     assert weights.shape == (3, 3) and topology_id >= 0
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.text(max_size=12), st.lists(floats, max_size=4), st.lists(floats, max_size=4),
        st.integers(0, 2**31 - 1), st.integers(0, 999_999_999))
 def test_state_decoder(frame, position, velocity, sec, nanosec):
@@ -147,7 +148,7 @@ joint_names = st.sampled_from([
     "agent_01/x", "/x", ""])
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.sampled_from(["agent_host_0", "agent_2", "", "agent_9"]),
        st.lists(joint_names, max_size=8), st.lists(floats, max_size=8),
        st.lists(floats, max_size=8), st.booleans())
@@ -191,7 +192,7 @@ names = st.lists(st.text(alphabet=cdr_text, max_size=6), max_size=4)
 any_floats = st.lists(st.floats(allow_nan=False), max_size=5)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(frames, names, any_floats, any_floats, any_floats, st.integers(-(2**31), 2**31 - 1),
        st.integers(0, 2**32 - 1))
 def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
@@ -220,7 +221,7 @@ def test_cdr_reader_agrees_with_rclpy_on_every_joint_state(
             pass
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(frames, names, any_floats, any_floats, any_floats,
        st.integers(0, (2**31 - 1) * 10**9 + 999_999_999))
 def test_cdr_writer_is_read_by_rclpy_as_the_message_it_encodes(
@@ -259,7 +260,7 @@ dimensions = st.lists(st.tuples(st.text(alphabet=cdr_text, max_size=6), st.integ
                                 st.integers(0, 2**32 - 1)), max_size=3)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(dimensions, st.integers(0, 2**32 - 1), uint64s)
 def test_sample_reader_agrees_with_rclpy_on_every_uint64_multi_array(dims, data_offset, data):
     """Any layout a foreign supervisor might send: the data as rclpy reads it, or InputError."""
@@ -280,7 +281,7 @@ def test_sample_reader_agrees_with_rclpy_on_every_uint64_multi_array(dims, data_
             pass
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1))
 def test_sample_writer_is_read_by_rclpy_as_the_sample_it_encodes(k, stamp_ns, topology_id):
     got = deserialize_message(protocol.serialized_sample(k, stamp_ns, topology_id),
@@ -292,7 +293,7 @@ def test_sample_writer_is_read_by_rclpy_as_the_sample_it_encodes(k, stamp_ns, to
         protocol.serialized_sample(k, stamp_ns, topology_id)) == (k, stamp_ns, topology_id)
 
 
-@settings(max_examples=500, deadline=None)
+@settings(max_examples=examples(500))
 @given(st.binary(max_size=120))
 def test_sample_reader_refuses_garbage_with_an_input_error(data):
     for candidate in (b"\x00\x01\x00\x00" + data, b"\x00\x00\x00\x00" + data, data):
@@ -303,7 +304,7 @@ def test_sample_reader_refuses_garbage_with_an_input_error(data):
         assert all(0 <= v < 2**64 for v in values) and 8 * len(values) <= len(candidate)
 
 
-@settings(max_examples=500, deadline=None)
+@settings(max_examples=examples(500))
 @given(st.binary(max_size=120))
 def test_cdr_reader_refuses_garbage_with_an_input_error(data):
     try:

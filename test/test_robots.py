@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import examples
 from sample_consensus.dynamics import zoh, DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
 from sample_consensus.errors import InputError
 from sample_consensus.robots import (
@@ -72,7 +73,7 @@ def test_odometry_a_robot_must_not_act_on_is_refused(odometry, reason):
         measured_state(odometry, "map", 2)
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(200))
 @given(angles, st.floats(-2, 2), st.floats(-2, 2), st.floats(0.01, 1.0))
 def test_the_unicycle_command_gives_the_hand_point_exactly_the_wanted_velocity(yaw, dx, dy,
                                                                                offset):

@@ -19,7 +19,7 @@ from sample_consensus.simulate import (
     simulate,
 )
 
-from conftest import CONFIG_DIR
+from conftest import CONFIG_DIR, examples
 
 
 def _reference_run(config, gain, run):
@@ -78,7 +78,7 @@ def test_lyapunov_is_the_transformed_norm_of_the_disagreement():
     assert np.isclose(lyapunov(p, v, t), np.sqrt(total), rtol=1e-13)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(st.floats(0.05, 5.0), st.floats(0.1, 10.0), st.floats(1.5, 30.0), st.integers(2, 12),
        st.integers(1, 3), st.integers(1, 5), st.integers(0, 2**31))
 def test_lyapunov_contracts_by_rho_at_every_sample(

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import examples
 from sample_consensus.design import Region
 from sample_consensus.errors import InputError
 from sample_consensus.topology import (
@@ -76,7 +77,7 @@ def test_a_huge_asymmetric_weight_is_named_without_overflow():
         validate_topology([[0.0, LARGEST], [-LARGEST, 0.0]], REGION)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(st.integers(2, 40), st.floats(0.05, 20.0), st.floats(1.5, 50.0), st.integers(0, 2**32))
 def test_random_topologies_lie_in_the_region(agents, lambda_min, ratio, seed):
     region = Region(0.5, lambda_min, lambda_min * ratio)
