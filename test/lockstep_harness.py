@@ -265,12 +265,14 @@ class Network:
         return writer[1] if writer[0] == "host" else None
 
     def deliverable(self) -> list:
-        """Return the channels whose next message may be delivered now, in the adversary's order."""
+        """Return the channels whose next message may go now, in the adversary's order."""
         keys = [key for _, key in self.channels.order]
-        if not (self.dead or self.frozen or self.deaf or self.held):
+        blocked = self.dead | self.frozen | self.deaf
+        held = {pair for pair, until in self.held.items() if self.now < until}
+        if not blocked and not held:
             return keys
-        return [key for key in keys if self.awake(key[1]) and key[1] not in self.deaf
-                and self.now >= self.held.get((self.writer_host(key[0]), key[1]), 0.0)]
+        return [key for key in keys if key[1] not in blocked
+                and (self.writer_host(key[0]), key[1]) not in held]
 
     def overdue(self) -> list:
         """Messages that must be delivered before time may pass (their reader is awake)."""

@@ -10,9 +10,10 @@ import random
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import examples
 from lockstep_harness import (SUPERVISOR, Network, assert_inputs_match_reference, discover_all,
                               reference_states)
 from sample_consensus.controller import agent_law
@@ -72,17 +73,22 @@ def _cut(ids, sizes):
 
 
 class Adversary:
-    """hypothesis chooses the first ``budget`` steps (shrinkable), a seeded generator the rest."""
+    """
+    hypothesis chooses the first ``budget`` steps (shrinkable), a seeded generator the rest.
+
+    The choices are drawn at once, as two bytes each, and taken modulo the options of their
+    step: a draw per step cost half of a property's time in hypothesis's own bookkeeping. They
+    shrink towards 0, the oldest deliverable channel, as they did drawn one at a time.
+    """
 
     def __init__(self, data, budget=400):
-        self.data, self.budget = data, budget
+        raw = data.draw(st.binary(min_size=2 * budget, max_size=2 * budget), label="choices")
+        self.choices = iter(int.from_bytes(raw[i:i + 2], "big") for i in range(0, len(raw), 2))
         self.rng = random.Random(data.draw(st.integers(0, 2 ** 32 - 1), label="seed"))
 
     def __call__(self, n):
-        if self.budget > 0:
-            self.budget -= 1
-            return self.data.draw(st.integers(0, n - 1))
-        return self.rng.randrange(n)
+        choice = next(self.choices, None)
+        return self.rng.randrange(n) if choice is None else choice % n
 
 
 def test_the_in_order_reference_is_the_simulator():
@@ -116,11 +122,7 @@ def test_a_run_that_agrees_to_rounding_still_reports_v_decreased():
     assert record.ended["lyapunov_decreased_every_sample"] is True
 
 
-@settings(
-    max_examples=1000,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+@settings(max_examples=examples(1000))
 @given(
     data=st.data(),
     agents=st.integers(2, 8),
@@ -184,11 +186,7 @@ def test_a_message_of_several_states_completes_the_sample_once_and_refuses_only_
     np.testing.assert_array_equal(supervisor.position[0], initial_model_state(config, 2)[..., 0])
 
 
-@settings(
-    max_examples=200,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+@settings(max_examples=examples(200))
 @given(data=st.data(), agents=st.integers(2, 6), seed=st.integers(0, 50))
 def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, seed):
     config = team(agents, steps=4, seed=seed, dimensions=1)
@@ -291,11 +289,7 @@ def forge(net, data, config):
         )
 
 
-@settings(
-    max_examples=600,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+@settings(max_examples=examples(600))
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_duplicates_and_hostile_messages_never_change_an_input(data, agents, seed):
     config = team(agents, steps=12, switch_every=2, seed=seed)
@@ -721,11 +715,7 @@ def test_an_agent_that_dies_in_a_flood_is_lost_once_it_ends(seed):
 # A hang guard, not a speed target: the 400 crashes take 3 to 4 min alone on 2 cores, and the
 # suite's 300 s guard was reached once on a loaded machine.
 @pytest.mark.timeout(1200)
-@settings(
-    max_examples=400,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+@settings(max_examples=examples(400))
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, agents, seed):
     """
