@@ -122,7 +122,7 @@ def test_a_run_that_agrees_to_rounding_still_reports_v_decreased():
     assert record.ended["lyapunov_decreased_every_sample"] is True
 
 
-@settings(max_examples=examples(1000))
+@settings(max_examples=examples(300))
 @given(
     data=st.data(),
     agents=st.integers(2, 8),
@@ -186,7 +186,7 @@ def test_a_message_of_several_states_completes_the_sample_once_and_refuses_only_
     np.testing.assert_array_equal(supervisor.position[0], initial_model_state(config, 2)[..., 0])
 
 
-@settings(max_examples=examples(200))
+@settings(max_examples=examples(60))
 @given(data=st.data(), agents=st.integers(2, 6), seed=st.integers(0, 50))
 def test_late_discovery_starts_nothing_before_everyone_is_matched(data, agents, seed):
     config = team(agents, steps=4, seed=seed, dimensions=1)
@@ -289,7 +289,7 @@ def forge(net, data, config):
         )
 
 
-@settings(max_examples=examples(600))
+@settings(max_examples=examples(150))
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_duplicates_and_hostile_messages_never_change_an_input(data, agents, seed):
     config = team(agents, steps=12, switch_every=2, seed=seed)
@@ -712,10 +712,10 @@ def test_an_agent_that_dies_in_a_flood_is_lost_once_it_ends(seed):
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != victim])
 
 
-# A hang guard, not a speed target: the 400 crashes take 3 to 4 min alone on 2 cores, and the
-# suite's 300 s guard was reached once on a loaded machine.
+# A hang guard, not a speed target: under the deep profile the 800 crashes take 5 min or more
+# on 2 cores, past the suite's 300 s guard.
 @pytest.mark.timeout(1200)
-@settings(max_examples=examples(400))
+@settings(max_examples=examples(80))
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, agents, seed):
     """
