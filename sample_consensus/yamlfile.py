@@ -14,20 +14,28 @@ from .errors import InputError
 MAX_FILE_BYTES = 32 * 1024 * 1024
 
 
+#: The safe loader in C (libyaml) where PyYAML has it: a 100,000-value list took 8.7 s in the
+#: Python one, about a fifth of that in C.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 class _AliasRefused(yaml.YAMLError):
     """An alias in a file: ``*name`` can grow a small file into gigabytes, so none is read."""
 
 
-class _PlainLoader(yaml.SafeLoader):
-    """The safe loader without aliases."""
+def _load_without_aliases(text: str) -> Any:
+    """
+    Parse ``text`` with the safe loader, refusing it if it holds an alias.
 
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
+    The events come in the order of the text and as many as it has (an alias is one event, not
+    its expansion), so an alias is refused before anything is built.
+    """
+    for event in yaml.parse(text, Loader=_SAFE_LOADER):
+        if isinstance(event, yaml.AliasEvent):
             line, anchor = event.start_mark.line + 1, event.anchor[:40]
             raise _AliasRefused(f"line {line} has the alias *{anchor}; aliases are not accepted, "
                                 "write the value out")
-        return super().compose_node(parent, index)
+    return yaml.load(text, Loader=_SAFE_LOADER)
 
 
 def read_yaml(path: str | Path, what: str) -> Any:
@@ -36,7 +44,7 @@ def read_yaml(path: str | Path, what: str) -> Any:
     try:
         size = path.stat().st_size
         if size <= MAX_FILE_BYTES:
-            return yaml.load(path.read_bytes().decode("utf-8"), Loader=_PlainLoader)
+            return _load_without_aliases(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as error:
         raise InputError(f"{what}: {path} is not UTF-8 text (byte {error.start})") from None
     except OSError as error:
