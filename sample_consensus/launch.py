@@ -279,25 +279,29 @@ def stale_shared_memory(root: Path = Path("/dev/shm")) -> list[Path]:
         return []
     in_use = set()
     for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            in_use.update(
-                line.split(maxsplit=5)[-1].strip()
-                for line in (proc / "maps").read_text().splitlines()
-                if str(root) in line
-            )
-            for fd in (proc / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith(str(root)):
-                    in_use.add(target)
-        except OSError:
-            continue
+        if proc.name.isdigit():
+            in_use |= shared_memory_of(int(proc.name), root)
     return sorted(
         p
         for p in candidates
         if str(p) not in in_use and not any(u.startswith(str(p)) for u in in_use)
     )
+
+
+def shared_memory_of(pid: int, root: Path = Path("/dev/shm")) -> set[str]:
+    """Return the paths under ``root`` that process ``pid`` maps or holds open (none once gone)."""
+    found = set()
+    try:
+        found.update(line.split(maxsplit=5)[-1].strip()
+                     for line in Path(f"/proc/{pid}/maps").read_text().splitlines()
+                     if str(root) in line)
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            target = os.readlink(fd)
+            if target.startswith(str(root)):
+                found.add(target)
+    except OSError:
+        pass
+    return found
 
 
 def wait_until_started(out: Path, timeout: float = 60.0) -> None:

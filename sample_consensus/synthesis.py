@@ -122,7 +122,7 @@ def _synthesis_program(hs, region: Region, a, b, solver: str, small_h: bool) -> 
     blocks = [(k, (f[k] @ q - lam * g[k] @ y).T) for lam in lams for k in range(hs.size)]
 
     def limit(alpha):
-        """Return (A - lambda B K) Q + Q (A - lambda B K)^T <= -2 alpha Q at both ends of lambda."""
+        """Return (A - lambda B K) Q + Q (A - lambda B K)^T <= -2 alpha Q at both lambdas."""
         if not small_h:
             return []
         constraints = []

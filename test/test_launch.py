@@ -14,9 +14,12 @@ import pytest
 from sample_consensus.config import from_mapping
 from sample_consensus.design import controller
 from sample_consensus.errors import InputError
-from sample_consensus.launch import Child, RunOptions, child_environment, run, run_in_process
+from sample_consensus.launch import (Child, RunOptions, child_environment, run, run_in_process,
+                                     shared_memory_of)
 from processes import processes_mentioning
 from sample_consensus.simulate import simulate
+
+pytestmark = pytest.mark.processes
 
 
 def test_multi_process_run_equals_in_process_and_the_simulator(tmp_path):
@@ -93,16 +96,19 @@ def test_by_default_no_process_of_a_run_opens_fast_dds_shared_memory(tmp_path, m
     config = from_mapping(dict(agents=3, dimensions=1, hmax=1.0, lambda_min=0.5, lambda_max=8.0,
                                switch_every=3, steps=300, seed=5))
     monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
-    before = set(os.listdir("/dev/shm"))
-    seen = set()
+    seen, looked_at = set(), set()
 
     def look(record):
-        seen.update(name for name in os.listdir("/dev/shm") if name not in before)
+        """What the run's own processes map or hold open (other tests may run beside it)."""
+        for pid in processes_mentioning(str(tmp_path / "udp")):
+            looked_at.add(pid)
+            seen.update(shared_memory_of(pid))
 
     summary = run(config, RunOptions(out=tmp_path / "udp", progress=look, paced=True,
                                      time_scale=0.01))
     assert summary["outcome"] == "finished" and summary["samples"] == 301
-    assert not [name for name in seen if name.startswith("fastrtps")], sorted(seen)[:5]
+    assert len(looked_at) >= 4   # the supervisor and three agents
+    assert not [name for name in seen if "fastrtps" in name], sorted(seen)[:5]
     env = child_environment(RunOptions(out=None, transport="shm"), 7)
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("fastdds_discovery.xml")
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
