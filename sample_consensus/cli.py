@@ -94,19 +94,20 @@ def _gain_label(gain) -> str:
 
 
 def _heatmap(args, region, gain, transform, payload: dict, a=None, b=None) -> None:
-    """Write the sigma_max heatmap when --plot is given."""
+    """Write the sigma_max heatmap when --plot is given (matplotlib is imported only then)."""
+    if not args.plot:
+        return
     from .certificate import heatmap
     from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B
     from .plots import heatmap_figure
 
-    if args.plot:
-        a = DOUBLE_INTEGRATOR_A if a is None else a
-        b = DOUBLE_INTEGRATOR_B if b is None else b
-        hs, lams, values = heatmap(gain, transform, region, a=a, b=b)
-        heatmap_figure(
-            hs, lams, values, args.plot, f"{_gain_label(gain)}, max on grid {values.max():.6f}"
-        )
-        payload["plot"] = args.plot
+    a = DOUBLE_INTEGRATOR_A if a is None else a
+    b = DOUBLE_INTEGRATOR_B if b is None else b
+    hs, lams, values = heatmap(gain, transform, region, a=a, b=b)
+    heatmap_figure(
+        hs, lams, values, args.plot, f"{_gain_label(gain)}, max on grid {values.max():.6f}"
+    )
+    payload["plot"] = args.plot
 
 
 def cmd_design(args) -> int:
