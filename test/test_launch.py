@@ -99,7 +99,7 @@ def test_by_default_no_process_of_a_run_opens_fast_dds_shared_memory(tmp_path, m
     seen, looked_at = set(), set()
 
     def look(record):
-        """What the run's own processes map or hold open (other tests may run beside it)."""
+        """Note what the run's own processes map or hold open (other tests may run beside it)."""
         for pid in processes_mentioning(str(tmp_path / "udp")):
             looked_at.add(pid)
             seen.update(shared_memory_of(pid))
