@@ -33,6 +33,8 @@ from sample_consensus.spin import Spinner
 from sample_consensus.supervisor import SupervisorNode
 from sample_consensus.topology import laplacian
 
+pytestmark = pytest.mark.processes
+
 RATE = 200.0       # Hz, the plants' integration
 OFFSET = 0.2       # m, the unicycles' hand point
 
@@ -201,10 +203,10 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     checked = 0
     for i in range(config.agents):
         commanded = [(timing[i, k][1], inputs[k, i]) for k in range(config.steps)]
-        applied = [entry[3][:2] for entry in paths[i] if entry[0] <= commanded[-1][0]]
-        order = [[k for k in range(config.steps)
-                  if np.allclose(a, inputs[k, i], rtol=0, atol=1e-12)]
-                 for a in applied if np.any(a)]   # zero: before the first command
+        applied = np.array([entry[3][:2] for entry in paths[i] if entry[0] <= commanded[-1][0]])
+        applied = applied[applied.any(axis=1)]    # zero: before the first command
+        same = np.isclose(applied[:, None], inputs[None, :, i], rtol=0, atol=1e-12).all(axis=2)
+        order = [np.flatnonzero(row).tolist() for row in same]   # the k of each, one each
         assert all(len(matches) == 1 for matches in order), f"robot {i} had an input not u_k"
         assert [m[0] for m in order] == sorted(m[0] for m in order), f"robot {i}: out of order"
         for k in range(config.steps + 1):
