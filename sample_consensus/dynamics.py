@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 #: Continuous-time double integrator (per axis): state (position, velocity), input acceleration.
 DOUBLE_INTEGRATOR_A = np.array([[0.0, 1.0], [0.0, 0.0]])
@@ -28,6 +27,8 @@ def zoh(a: np.ndarray, b: np.ndarray, h) -> tuple[np.ndarray, np.ndarray]:
 
     ``h`` may be an array; the results then carry its shape in front: (..., n, n) and (..., n, m).
     """
+    from scipy.linalg import expm   # here: an agent of the double integrator never loads scipy
+
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     n, m = b.shape
