@@ -203,21 +203,46 @@ def _sdp_axes(delay_region: DelayRegion):
     return _axes(delay_region, 13, 5)
 
 
-def _lyapunov_program(gain, delay_region, a, b, solver) -> RateProgram | None:
-    """For a fixed K: Q = T T^T with M Q M^T <= exp(-2 alpha h) Q, i.e. [[rho^2 Q, M Q], ...]."""
+#: Lyapunov programs compiled once for reuse, per (n + m, grid, solver), with M(h, tau, lambda)
+#: as parameters: a bisection on tau_max sets them anew at each step. Compiling one takes about
+#: 11 s, one of constant matrices 2.7 s: worth it only for the many steps of a bisection.
+_REUSED_PROGRAMS: dict[tuple, tuple] = {}
+
+
+def _lyapunov_program(gain, delay_region, a, b, solver, reuse: bool = False
+                      ) -> RateProgram | None:
+    """
+    For a fixed K: Q = T T^T with M Q M^T <= exp(-2 alpha h) Q, i.e. [[rho^2 Q, M Q], ...].
+
+    ``reuse``: the process's program of this shape, compiled the first time, its M set.
+    """
     import cvxpy as cp
 
     n, m = np.asarray(b).shape
-    q = cp.Variable((n + m, n + m), symmetric=True)
     region = delay_region.region
     hs, taus = _sdp_axes(delay_region)
     with np.errstate(over="ignore", invalid="ignore"):
         closed = delayed_closed_loop(hs, taus, [region.lambda_min, region.lambda_max], gain, a, b)
     if not np.isfinite(closed).all():
         return None     # beyond float64: no quadratic V to search for
-    blocks = [(i, closed[i, j, k] @ q) for i in range(hs.size) for j in range(taus.size)
-              for k in range(2)]
-    return RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
+    grid = [i for i, _, _ in np.ndindex(closed.shape[:3])]    # the h of each block
+    matrices = closed.reshape(-1, n + m, n + m)
+    if not reuse:
+        q = cp.Variable((n + m, n + m), symmetric=True)
+        blocks = [(i, matrix @ q) for i, matrix in zip(grid, matrices)]
+        return RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
+    key = (n + m, hs.size, taus.size, solver)
+    if key not in _REUSED_PROGRAMS:
+        q = cp.Variable((n + m, n + m), symmetric=True)
+        parameters = [cp.Parameter((n + m, n + m)) for _ in grid]
+        blocks = [(i, parameter @ q) for i, parameter in zip(grid, parameters)]
+        program = RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
+        _REUSED_PROGRAMS[key] = program, parameters
+    program, parameters = _REUSED_PROGRAMS[key]
+    for parameter, matrix in zip(parameters, matrices):
+        parameter.value = matrix
+    program.hs = hs
+    return program
 
 
 def _synthesis_program(delay_region, a, b, solver) -> RateProgram:
@@ -249,13 +274,15 @@ def _synthesis_program(delay_region, a, b, solver) -> RateProgram:
 
 
 def lyapunov_transform(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A,
-                       b=DOUBLE_INTEGRATOR_B, solver: str = "CLARABEL", iterations: int = 10):
+                       b=DOUBLE_INTEGRATOR_B, solver: str = "CLARABEL", iterations: int = 10,
+                       reuse: bool = False):
     """
     Search T (through Q = T T^T) for a given K maximising the rate on the SDP's points.
 
-    Return T, or None when no common quadratic V decreases even at rate 0 there.
+    Return T, or None when no common quadratic V decreases even at rate 0 there. ``reuse``: on
+    the process's compiled program of this shape (many searches: a bisection).
     """
-    program = _lyapunov_program(gain, delay_region, a, b, solver)
+    program = _lyapunov_program(gain, delay_region, a, b, solver, reuse)
     found = None if program is None else largest_rate(program, iterations)
     if found is None:
         return None
@@ -265,7 +292,7 @@ def lyapunov_transform(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A,
 
 
 def certify_gain(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A, b=DOUBLE_INTEGRATOR_B,
-                 transform=None):
+                 transform=None, reuse: bool = False):
     """
     Return (T, certificate) for K: the given T, else one found by the SDP and checked densely.
 
@@ -275,7 +302,7 @@ def certify_gain(gain, delay_region: DelayRegion, a=DOUBLE_INTEGRATOR_A, b=DOUBL
     a, b = np.asarray(a, float), np.asarray(b, float)
     n, m = b.shape
     if transform is None:
-        transform = lyapunov_transform(gain, delay_region, a, b)
+        transform = lyapunov_transform(gain, delay_region, a, b, reuse=reuse)
         if transform is not None and not delay_region.delayed:
             # M Q M^T <= rho^2 Q holds in its x-block, S Q11 S^T <= rho^2 Q11: the paper's T
             transform = np.linalg.cholesky((transform @ transform.T)[:n, :n])
@@ -300,7 +327,7 @@ def largest_input_delay(gain, region: Region, h_min: float | None = None,
         bound_h = tau if h_min is None else h_min
         if bound_h < tau:
             return None
-        return certify_gain(gain, DelayRegion(region, tau, bound_h), a, b)
+        return certify_gain(gain, DelayRegion(region, tau, bound_h), a, b, reuse=True)
 
     # h_min < hmax, so the largest delay bound tried is just below hmax, or h_min itself
     low, high, best = 0.0, region.hmax * (1 - 1e-9) if h_min is None else h_min, None

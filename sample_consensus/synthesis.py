@@ -83,7 +83,8 @@ class RateProgram:
     def __init__(self, variables, q, blocks, hs, decision, solver: str, limit=None):
         import cvxpy as cp
 
-        self._cp, self._hs, self._decision, self._solver = cp, hs, decision, solver
+        self._cp, self._decision, self._solver = cp, decision, solver
+        self.hs = hs      # the grid of h: a program of parametrised blocks may be given another
         self._rho2 = cp.Parameter(hs.size, nonneg=True)
         self._alpha = cp.Parameter(nonneg=True)
         constraints = [v >> np.eye(v.shape[0]) for v in variables]
@@ -97,7 +98,7 @@ class RateProgram:
     def __call__(self, alpha: float):
         """Solve at rate alpha: the decision, or None if infeasible on the grid."""
         self._alpha.value = alpha
-        self._rho2.value = np.exp(-2.0 * alpha * self._hs)
+        self._rho2.value = np.exp(-2.0 * alpha * self.hs)
         try:
             with warnings.catch_warnings():
                 # 'optimal_inaccurate' is judged by the dense check
