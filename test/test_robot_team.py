@@ -37,6 +37,10 @@ pytestmark = pytest.mark.processes
 
 RATE = 200.0       # Hz, the plants' integration
 OFFSET = 0.2       # m, the unicycles' hand point
+#: s, the oldest odometry an agent samples. The tests are about the law, not this default
+#: (0.5 s): one Python thread carries the whole team here and falls that far behind on a loaded
+#: machine. The bounds below integrate over this window.
+STATE_TIMEOUT = 2.0
 
 
 #: Four robots at rest, 2 m apart at most.
@@ -80,7 +84,8 @@ def run_team(config, drive="double_integrator", command="accel", timeout=40.0, a
             host, nodes_of_agent = host_agents([i], context, [
                 *overrides, Parameter("plant", value="external"), Parameter("drive", value=drive),
                 Parameter("command", value=command), Parameter("hand_offset", value=OFFSET),
-                *agent, *every], namespace=f"/robot_{i}")
+                Parameter("state_timeout", value=STATE_TIMEOUT), *agent, *every],
+                namespace=f"/robot_{i}")
             agents += nodes_of_agent
             team += [host, *nodes_of_agent]
             nodes += [plants[-1]]
@@ -211,7 +216,8 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
         assert [m[0] for m in order] == sorted(m[0] for m in order), f"robot {i}: out of order"
         for k in range(config.steps + 1):
             position, velocity = state_on(paths[i], timing[i, k][0])
-            dv, dp = mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9), timing[i, k][0])
+            start = timing[i, k][0] - int(STATE_TIMEOUT * 1e9)
+            dv, dp = mismatch(paths[i], commanded, start, timing[i, k][0])
             assert np.all(np.abs(v[k, i] - velocity[:2]) <= dv + 1e-9), (i, k)
             assert np.all(np.abs(p[k, i] - position[:2]) <= dp + 1e-9), (i, k)
             checked += 1
@@ -252,9 +258,9 @@ def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator(noise)
     accelerations its plant integrated at 200 Hz (the command delay: u_(k-1) until the first
     step after u_k arrived), eta the sample's error from the robot's latency (as in the test
     above) and from the odometry's noise n (the largest draw of the plants' in the run): + n
-    (velocity), + n (1 + 0.5 s) (position: the velocity's noise advanced over at most the state
-    timeout). So |e_(k+1)| <= |S_k...S_0 e_0| + sum_j |S_k...S_(j+1)| |w_j|, + 1e-9. Leaving the
-    noise out of eta fails the noisy variant.
+    (velocity), + n (1 s + STATE_TIMEOUT) (position: the velocity's noise advanced over at most
+    the state timeout). So |e_(k+1)| <= |S_k...S_0 e_0| + sum_j |S_k...S_(j+1)| |w_j|, + 1e-9.
+    Leaving the noise out of eta fails the noisy variant.
     """
     config = team_config()
     paths, spies = [], []
@@ -287,9 +293,9 @@ def test_a_double_integrator_team_stays_within_its_bound_of_the_simulator(noise)
     def latency_error(i, k):
         """(eta_v, eta_p) of robot i's sample k: its path's (the test above's bound), noise."""
         commanded = [(timing[i, j][1], inputs[j, i]) for j in range(k)]
-        velocity, position = mismatch(paths[i], commanded, timing[i, k][0] - int(0.5e9),
-                                      timing[i, k][0])
-        return velocity + largest_noise, position + largest_noise * (1 + 0.5)
+        start = timing[i, k][0] - int(STATE_TIMEOUT * 1e9)
+        velocity, position = mismatch(paths[i], commanded, start, timing[i, k][0])
+        return velocity + largest_noise, position + largest_noise * (1 + STATE_TIMEOUT)
 
     def stacked(x):
         """(N, dimensions, 2) -> (2N, dimensions): the positions, then the velocities."""
@@ -347,7 +353,7 @@ def command_spy(topic, kind):
 
 
 @pytest.mark.parametrize("fault, parameters, reason", [
-    ("stale odometry", [Parameter("odom_rate", value=1.0)], "old (state_timeout"),
+    ("stale odometry", [Parameter("odom_rate", value=0.25)], "old (state_timeout"),
     ("wrong frame", [Parameter("frame", value="odom")], "not the team's 'map'"),
 ])
 def test_a_robot_whose_odometry_cannot_be_trusted_is_stopped(fault, parameters, reason):
@@ -557,7 +563,7 @@ def test_under_sim_time_the_team_is_paced_by_clock_and_timed_in_it():
     clocks, are the h_k in ROS time too (the plants integrate on it).
     """
     config = team_config(steps=20, hmax=1.0)
-    # state_timeout is in ROS time too: 0.5 s of it is 0.1 s of a loaded executor's wall time
+    # STATE_TIMEOUT is in ROS time too: 2 s of it is 0.4 s of a loaded executor's wall time
     speed, period = 5.0, 0.005
 
     def guests(context):
@@ -581,7 +587,7 @@ def test_under_sim_time_the_team_is_paced_by_clock_and_timed_in_it():
 
     supervisor, _, _ = run_team(
         config, guests=guests, every=[Parameter("use_sim_time", value=True)],
-        agent=[Parameter("state_timeout", value=2.0)], until=until, timeout=60.0)
+        until=until, timeout=60.0)
     wall = running[-1] - running[0] + 0.2
     report = supervisor.report
     assert report["outcome"] == "finished", report["reason"]
