@@ -117,6 +117,7 @@ def test_an_output_that_is_a_file_or_cannot_be_written_is_refused_first(tmp_path
                    "cannot write into /proc")
 
 
+@pytest.mark.processes
 def test_a_run_that_fails_before_its_first_sample_leaves_nothing(tmp_path):
     """Agent 3 never comes: both starts fail; the folders the run made are removed."""
     out, bag = tmp_path / "out", tmp_path / "bag"

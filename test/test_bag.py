@@ -22,6 +22,8 @@ from sample_consensus.launch import run_in_process
 from sample_consensus.simulate import simulate
 from processes import end, processes_mentioning
 
+pytestmark = pytest.mark.processes
+
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):

@@ -13,6 +13,8 @@ import pytest
 from conftest import CONFIG_DIR
 from processes import finish
 
+pytestmark = pytest.mark.processes
+
 BIN = Path(sys.executable).parent
 
 

@@ -27,6 +27,8 @@ from sample_consensus.spin import latest_shutdown_end
 from sample_consensus.state_layout import StateLayout
 from processes import end, processes_mentioning
 
+pytestmark = pytest.mark.processes
+
 CONFIG = dict(
     agents=5,
     dimensions=2,

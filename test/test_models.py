@@ -186,6 +186,7 @@ def certified_config(model, **extra):
     )
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize(
     "model",
     [
@@ -222,6 +223,7 @@ def cli(*args, timeout=180):
                           capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.processes
 def test_vehicle_team_in_processes_is_recorded_and_reproduced_from_its_bag(tmp_path):
     config_file = CONFIG_DIR / "vehicle.yaml"
     out = cli(

@@ -25,7 +25,8 @@ from sample_consensus.netns import cut_link, in_namespace, namespaces_supported,
 from sample_consensus.simulate import simulate
 
 REFUSED = namespaces_supported()
-pytestmark = pytest.mark.skipif(REFUSED is not None, reason=f"network namespaces: {REFUSED}")
+pytestmark = [pytest.mark.processes,
+              pytest.mark.skipif(REFUSED is not None, reason=f"network namespaces: {REFUSED}")]
 SHARES = [("--skip-agents", "2,3,4,5"), ("--only-agents", "2,3"), ("--only-agents", "4,5")]
 
 

@@ -19,6 +19,8 @@ from sample_consensus.schedule import draw_schedule, initial_state
 from sample_consensus.simulate import simulate
 from sample_consensus.state_layout import StateLayout
 
+pytestmark = pytest.mark.processes
+
 
 def reference(config):
     gain, transform = controller(config.region)

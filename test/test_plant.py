@@ -16,6 +16,8 @@ from sample_consensus.plant import PlantNode
 from sample_consensus.robots import yaw_of
 from sample_consensus.spin import run_nodes
 
+pytestmark = pytest.mark.processes
+
 
 @pytest.fixture
 def context():

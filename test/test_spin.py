@@ -6,7 +6,10 @@ import sys
 import textwrap
 import time
 
+import pytest
 from processes import finish
+
+pytestmark = pytest.mark.processes
 
 # Five timers every 5 ms whose callbacks each take 2 ms: twice the work one core can do, so the
 # executor's queue never drains. Spun as a node entry point spins (signals set a flag that the
