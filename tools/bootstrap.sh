@@ -2,7 +2,8 @@
 # Create .venv with a CPython the ROS 2 Jazzy wheels exist for (3.12 first, then 3.11, 3.13,
 # 3.10; SAMPLE_CONSENSUS_PYTHON=3.11 asks for one), install that version's lock
 # (requirements/py<version>.txt, every package pinned) and this package.
-# Idempotent: a second run only reinstalls the package itself.
+# Idempotent: a second run only reinstalls the package itself. --no-compile: Python compiles
+# what it imports anyway, and a quarter of the install's time went to compiling every module.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${SAMPLE_CONSENSUS_VENV:-$repo/.venv}"
@@ -41,7 +42,7 @@ fi
 stamp="$venv/.requirements.sha256"
 wanted="$(sha256sum "$lock" | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$wanted" ]; then
-  quiet_pip install --quiet -r "$lock"
+  quiet_pip install --quiet --no-compile -r "$lock"
   echo "$wanted" > "$stamp"
 fi
 quiet_pip install --quiet --no-deps --force-reinstall "$repo"
