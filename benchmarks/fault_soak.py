@@ -18,6 +18,9 @@ random agent is SIGKILLed, or SIGSTOPped for a random 0.2 to 2.5 s and then SIGC
   held input (``effort``) is u_k of a topology the supervisor issued for k (or a re-issue of k+1
   after a loss) computed from the recorded states of t_k, and its next state is the exact step;
   and the steps the bag could not decide, for want of a neighbour's recorded state.
+
+Exit status 1 if any run had a false drop, broke the law or did not finish (tools/soak.sh
+counts on it), else 0.
 """
 
 import argparse
@@ -251,7 +254,7 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=12)
     parser.add_argument("--steps", type=int, default=1500)
@@ -292,7 +295,10 @@ def main() -> None:
         f"{not any(r['law_broken'] for r in results)} (steps the bag could not decide: "
         f"{sum(len(r['law_undecided']) for r in results)})"
     )
+    healthy = all(not r["false_drops"] and not r["law_broken"] and r["outcome"] == "finished"
+                  for r in results)
+    return 0 if healthy else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
