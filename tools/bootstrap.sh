@@ -45,4 +45,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$wanted" ]; then
   quiet_pip install --quiet --no-compile -r "$lock"
   echo "$wanted" > "$stamp"
 fi
-quiet_pip install --quiet --no-deps --force-reinstall "$repo"
+# Built as a wheel whatever pip the interpreter brought: Debian's python3.11 (pip 23.0) would run
+# setup.py install instead, which follows setup.cfg's script folder and leaves bin/ empty. Built
+# by the lock's setuptools, not one fetched for the build.
+quiet_pip install --quiet --no-deps --force-reinstall --use-pep517 --no-build-isolation "$repo"
