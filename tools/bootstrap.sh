@@ -33,6 +33,8 @@ else
   python="$(find_python)"
   "$python" -m venv "$venv"
   version="$("$venv/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+  # said once: which interpreter was found depends on PATH and on HOME (pyenv)
+  echo "bootstrap: $venv with CPython $version ($python); installing its lock, a few minutes" >&2
 fi
 lock="$repo/requirements/py$version.txt"
 if [ ! -f "$lock" ]; then
