@@ -227,17 +227,19 @@ def _lyapunov_program(gain, delay_region, a, b, solver, reuse: bool = False
         return None     # beyond float64: no quadratic V to search for
     grid = [i for i, _, _ in np.ndindex(closed.shape[:3])]    # the h of each block
     matrices = closed.reshape(-1, n + m, n + m)
-    if not reuse:
+
+    def program_of(coefficients) -> RateProgram:
+        """Build the program with M of each block as given: constant matrices or parameters."""
         q = cp.Variable((n + m, n + m), symmetric=True)
-        blocks = [(i, matrix @ q) for i, matrix in zip(grid, matrices)]
+        blocks = [(i, coefficient @ q) for i, coefficient in zip(grid, coefficients)]
         return RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
+
+    if not reuse:
+        return program_of(matrices)
     key = (n + m, hs.size, taus.size, solver)
     if key not in _REUSED_PROGRAMS:
-        q = cp.Variable((n + m, n + m), symmetric=True)
         parameters = [cp.Parameter((n + m, n + m)) for _ in grid]
-        blocks = [(i, parameter @ q) for i, parameter in zip(grid, parameters)]
-        program = RateProgram([q], q, blocks, hs, lambda: 0.5 * (q.value + q.value.T), solver)
-        _REUSED_PROGRAMS[key] = program, parameters
+        _REUSED_PROGRAMS[key] = program_of(parameters), parameters
     program, parameters = _REUSED_PROGRAMS[key]
     for parameter, matrix in zip(parameters, matrices):
         parameter.value = matrix
