@@ -224,14 +224,14 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     assert checked == config.agents * (config.steps + 1)
 
     delays = [(c - s) * 1e-9 for (s, c) in timing.values() if c is not None]
-    timing = report["timing"]
+    reported = report["timing"]
     # the report is written once the last states are in, before their commands are timed; its
     # delays are the records' (how long they are is the machine's: a soak's load made one 0.97 s)
-    assert timing["records"] >= config.agents * config.steps
-    command_delay = timing["command_delay_s"]
+    assert reported["records"] >= config.agents * config.steps
+    command_delay = reported["command_delay_s"]
     assert 0 < min(delays) <= command_delay["p50"] <= command_delay["max"] <= max(delays)
-    assert timing["certified_input_delay_s"] == 0.0   # the paper's certificate: u_k at t_k
-    assert timing["delay_within_certificate"] is False
+    assert reported["certified_input_delay_s"] == 0.0   # the paper's certificate: u_k at t_k
+    assert reported["delay_within_certificate"] is False
 
 
 class NoiseSpy:
