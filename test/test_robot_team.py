@@ -170,6 +170,17 @@ def mismatch(path, commanded, start_ns, end_ns):
     return velocity, position
 
 
+def paper_lyapunov(p, v, transform):
+    """V(x_k) = sqrt(sum_i |T^-1 (x_i - mean(x))|^2) per sample, over agents and axes."""
+    t_inv = np.linalg.inv(transform)
+
+    def squared(k, i, d):
+        y = t_inv @ [p[k, i, d] - p[k, :, d].mean(), v[k, i, d] - v[k, :, d].mean()]
+        return float(y @ y)
+    return [math.sqrt(sum(squared(k, i, d) for i in range(p.shape[1]) for d in range(p.shape[2])))
+            for k in range(p.shape[0])]
+
+
 def sampled_law_inputs(config, p, v):
     """u_k = -L_k (k_p p_k + k_v v_k) of every sample k, from the sampled states p, v."""
     gain, _ = controller(config.region)
@@ -200,7 +211,12 @@ def test_a_double_integrator_team_applies_the_sampled_law_and_measures_what_its_
     got = supervisor.trajectories()
     p, v = got["position"][0], got["velocity"][0]
     assert report["final_disagreement"] < 0.5 * supervisor.machine.disagreement[0]
-    assert report["lyapunov_decreased_every_sample"]
+    # the report's V is the paper's V of these samples. It need not fall at every sample: the
+    # robots took each u_k late (delay_within_certificate is False below), and the certificate
+    # covers u_k from t_k on; on a loaded CI machine it rose once by 0.1 %.
+    lyapunov = supervisor.machine.lyapunov
+    assert np.allclose(lyapunov, paper_lyapunov(p, v, np.array(report["T"])), rtol=1e-9, atol=0)
+    assert lyapunov[-1] < 0.5 * lyapunov[0]
 
     timing = {(i, k): (s, c) for i, k, s, c in supervisor.machine.timing}
     assert len(timing) == config.agents * (config.steps + 1)
@@ -450,8 +466,12 @@ def test_run_with_simulated_robots_in_processes_reports_the_command_delay(tmp_pa
     # supervisor, recorder, 4 agents and the 4 robots in one process (as one simulator)
     assert summary["launcher"]["processes"] == 7 and summary["launcher"]["left_running"] == []
     assert (out / "logs" / "plants.log").exists()
-    disagreement = np.load(out / "trajectories.npz")["disagreement"][0]
-    assert summary["lyapunov_decreased_every_sample"] and disagreement[-1] < disagreement[0]
+    trajectories = np.load(out / "trajectories.npz")
+    disagreement, lyapunov = trajectories["disagreement"][0], trajectories["lyapunov"][0]
+    # late commands are outside the certificate (u_k from t_k on): V falls over the run, not
+    # necessarily at every sample
+    assert summary["timing"]["delay_within_certificate"] is False
+    assert lyapunov[-1] < lyapunov[0] and disagreement[-1] < disagreement[0]
 
     # the bag has every timing the summary had, and the last sample's too
     recorded = analyze(tmp_path / "bag")
