@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Create .venv with a CPython the ROS 2 Jazzy wheels exist for (3.12 first, then 3.11, 3.13,
 # 3.10; SAMPLE_CONSENSUS_PYTHON=3.11 asks for one), install that version's lock
-# (requirements/py<version>.txt, every package pinned) and this package.
-# Idempotent: a second run only reinstalls the package itself. --no-compile: Python compiles
-# what it imports anyway, and a quarter of the install's time went to compiling every module.
+# (requirements/py<version>.txt, every package pinned) and this package, both with the pinned
+# installer of requirements/installer.txt (uv; pip would take four times as long). Idempotent:
+# a second run only reinstalls the package itself. Nothing is compiled to bytecode at install
+# time: Python compiles what it imports anyway.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${SAMPLE_CONSENSUS_VENV:-$repo/.venv}"
@@ -34,20 +35,23 @@ else
   "$python" -m venv "$venv"
   version="$("$venv/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
   # said once: which interpreter was found depends on PATH and on HOME (pyenv)
-  echo "bootstrap: $venv with CPython $version ($python); installing its lock, a few minutes" >&2
+  echo "bootstrap: $venv with CPython $version ($python); installing its lock" >&2
 fi
 lock="$repo/requirements/py$version.txt"
 if [ ! -f "$lock" ]; then
   echo "bootstrap: no lock for CPython $version ($lock); the supported ones: ${SUPPORTED_PYTHONS[*]}" >&2
   exit 1
 fi
+installer="$repo/requirements/installer.txt"
 stamp="$venv/.requirements.sha256"
-wanted="$(sha256sum "$lock" | cut -d' ' -f1)"
+wanted="$(cat "$installer" "$lock" | sha256sum | cut -d' ' -f1)"
+# the system's certificates: a registry behind a proxy of its own CA is then reached as pip does
+uv_pip=("$venv/bin/uv" pip --quiet --system-certs)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$wanted" ]; then
-  quiet_pip install --quiet --no-compile -r "$lock"
+  quiet_pip install --quiet --no-compile --no-deps -r "$installer"
+  "${uv_pip[@]}" install --python "$venv/bin/python" -r "$lock"
   echo "$wanted" > "$stamp"
 fi
-# Built as a wheel whatever pip the interpreter brought: Debian's python3.11 (pip 23.0) would run
-# setup.py install instead, which follows setup.cfg's script folder and leaves bin/ empty. Built
-# by the lock's setuptools, not one fetched for the build.
-quiet_pip install --quiet --no-deps --force-reinstall --use-pep517 --no-build-isolation "$repo"
+# Built as a wheel by the lock's setuptools (PEP 517, not setup.py install, which would follow
+# setup.cfg's script folder and leave bin/ empty), not by one fetched for the build.
+"${uv_pip[@]}" install --python "$venv/bin/python" --no-deps --reinstall --no-build-isolation "$repo"
