@@ -1,5 +1,5 @@
 """
-The input-delay table and figure of the README, recomputed: `python docs/delay_study.py`.
+The input-delay table and figure of docs/delay.md, recomputed: `python docs/delay_study.py`.
 
 For the paper's two examples: the largest delay bound tau_max certified for the paper's gains
 (as printed, and Algorithm 1's unrounded ones), for the gain `synthesize` finds without delay and

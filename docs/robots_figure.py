@@ -1,5 +1,5 @@
 """
-The robots figure of the README: `python docs/robots_figure.py` (about a minute).
+The robots figure of docs/robots.md: `python docs/robots_figure.py` (about a minute).
 
 One `run config/robots.yaml --plant simulated` (six simulated robots, two of each kind, each with
 its agent in its own process, in real time), then the ideal simulator for the same config and
