@@ -11,8 +11,9 @@ writer's longest gap between two prints in that window. A gap of about 1 s is Fa
 memory port health check (what MIN_SHM_AGENT_TIMEOUT covers); a writer that stops printing for
 the whole window is blocked (seen once in a loop of the process tests over shared memory: an
 agent blocked in publish 13 s and more after a neighbour's SIGKILL). Neither has been seen with
-this pattern (README): what the lockstep's processes do besides (each writes and reads, all to
-all) is not here. "udp" is the launcher's default on one host, UDP held to the loopback.
+this pattern (docs/reliability.md): what the lockstep's processes do besides (each writes and
+reads, all to all) is not here. "udp" is the launcher's default on one host, UDP held to the
+loopback.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """
-A double-integrator agent written from the README's protocol alone, in plain rclpy and numpy.
+A double-integrator agent written from docs/protocol.md alone, in plain rclpy and numpy.
 
 It imports nothing of sample_consensus: what it needs to know is what "Writing an agent of your
 own" says (names, QoS, the gain and the config from the run status, the initial-state draw, the
@@ -20,7 +20,7 @@ AXES = ("x", "y", "z")
 
 
 def _qos(durability, depth=None):
-    """Make the README table's QoS: reliable; readers of the per-sample topics keep all."""
+    """Make the protocol page's QoS: reliable; readers of the per-sample topics keep all."""
     history = HistoryPolicy.KEEP_ALL if depth is None else HistoryPolicy.KEEP_LAST
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=durability,
                       history=history, depth=depth or 1)

@@ -171,7 +171,7 @@ def test_with_h_min_equal_to_the_delay_no_common_quadratic_v_exists():
     """
     Near h = tau = 0, M maps [x; u] to [x; -lambda K x]: no V(z) decreases for both endpoints.
 
-    So the default h_min = tau_max certifies no delay for Example 2's gain (the README says so).
+    So the default h_min = tau_max certifies no delay for Example 2's gain (docs/delay.md says so).
     """
     tau_max, transform, certificate = largest_input_delay(PRINTED_2, EXAMPLE_2, resolution=0.05)
     assert tau_max == 0.0 and certificate is None

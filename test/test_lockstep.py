@@ -255,8 +255,8 @@ def forge(net, data, config):
 
     A state at an instant that is no sample, at a sample far ahead of the lockstep (read while it
     still is) or long past; a topology outside the region. (A forged state of the very instant a
-    reader needs, read before the genuine one, cannot be told from it without authentication: the
-    README says so.)
+    reader needs, read before the genuine one, cannot be told from it without authentication:
+    docs/reliability.md says so.)
     """
     stamps = [int(s) for s in net.supervisor.stamps_ns]
     agent = data.draw(st.integers(0, config.agents - 1))

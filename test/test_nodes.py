@@ -98,12 +98,12 @@ def test_a_team_of_hosts_of_one_three_and_six_agents_equals_the_simulator():
     np.testing.assert_array_equal(got["topology_index"], expected.topology_index)
 
 
-def test_a_foreign_agent_written_from_the_readme_joins_the_team_and_changes_no_bit():
+def test_a_foreign_agent_written_from_the_protocol_page_joins_the_team_and_changes_no_bit():
     """
     Run agent 4 as ``foreign_agent.py``: equal, bit for bit, to our agent 4 alone in a process.
 
     The foreign agent is plain rclpy, nothing of this package, beside hosts of one, three and
-    five agents. So the README says enough to write an agent: its handshake, names, initial
+    five agents. So docs/protocol.md says enough to write an agent: its handshake, names, initial
     state, step and arithmetic (its own Laplacian row alone, a (1, N) product, fails this test).
     """
     config = from_mapping(dict(agents=10, dimensions=2, hmax=1.0, lambda_min=0.5, lambda_max=12.0,

@@ -32,7 +32,7 @@ MIN_SHM_AGENT_TIMEOUT = 1.5
 #: The Fast DDS transports a run can use; the first is the default. Over shared memory a process
 #: killed by SIGKILL can stall the writers still delivering to it: 1 s each (the port health
 #: check), and once an agent blocked in publish for ever (a loop of the process tests). UDP on
-#: the loopback cost nothing measurable, with 10 agents or 100 (README figures).
+#: the loopback cost nothing measurable, with 10 agents or 100 (docs/benchmarks.md).
 TRANSPORTS = ("udp", "shm")
 #: s without a message from the supervisor, after the start, before agents hold zero and stop.
 SUPERVISOR_TIMEOUT = 3.0
