@@ -858,3 +858,25 @@ def test_a_second_publisher_of_samples_or_statuses_is_named_once():
     assert report.message == "intruder"
     assert dict(report.values)["publishers"] == "/forger,/supervisor"
     assert host.on_graph(graph) == []          # once
+
+
+@pytest.mark.parametrize("machine, option", [
+    ("supervisor", "agent_timeout"), ("supervisor", "start_timeout"),
+    ("host", "supervisor_timeout"), ("host", "start_timeout")])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_a_timeout_that_gives_up_at_once_is_refused_by_the_machine(machine, option, value):
+    """
+    The rule of the command line's timeout flags, held by the machines, so by the nodes too.
+
+    At 0 s the supervisor would lose every agent, and an agent its supervisor, on their first
+    tick; the nodes started by hand took it (``supervisor -p agent_timeout:=0``).
+    """
+    from sample_consensus.errors import InputError
+    from sample_consensus.lockstep.agent import HostMachine
+    from sample_consensus.lockstep.supervisor import SupervisorMachine
+
+    with pytest.raises(InputError, match=f"^{option}: must be > 0 s"):
+        if machine == "supervisor":
+            SupervisorMachine(team(3, steps=2), **{option: value})
+        else:
+            HostMachine(team(3, steps=2), [0], **{option: value})
