@@ -20,7 +20,7 @@ import numpy as np
 from . import __version__
 from .errors import InputError
 from .lockstep import (AGENT_TIMEOUT, LOSS_POLICIES, MIN_SHM_AGENT_TIMEOUT, SUPERVISOR_TIMEOUT,
-                       TRANSPORTS)
+                       TRANSPORTS, positive_seconds)
 from .models import is_double_integrator
 from .robots import DEFAULT_ROBOTS
 
@@ -567,11 +567,8 @@ def cmd_run(args) -> int:
     config.topologies_from_file()  # a bad topology file is refused before any process starts
     if args.time_scale < 0:
         raise InputError(f"--time-scale: must be >= 0 (got {args.time_scale})")
-    if not args.agent_timeout > 0:
-        raise InputError(f"--agent-timeout: must be > 0 s (got {args.agent_timeout})")
-    if not args.supervisor_timeout > 0:
-        raise InputError(
-            f"--supervisor-timeout: must be > 0 s (got {args.supervisor_timeout})")
+    positive_seconds("--agent-timeout", args.agent_timeout)
+    positive_seconds("--supervisor-timeout", args.supervisor_timeout)
     if args.transport == "shm" and args.agent_timeout < MIN_SHM_AGENT_TIMEOUT:
         raise InputError(
             f"--agent-timeout: at least {MIN_SHM_AGENT_TIMEOUT} s over shared memory (got "

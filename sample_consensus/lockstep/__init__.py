@@ -113,6 +113,18 @@ class Level(enum.IntEnum):
     ERROR = 2
 
 
+def positive_seconds(name: str, value: float) -> float:
+    """
+    Check a timeout of the protocol: above 0 s (at 0 everyone would be given up on at once).
+
+    The one rule for the machines, hence the nodes' parameters, and the command line's flags;
+    ``name`` is what the user gave.
+    """
+    if not value > 0:
+        raise InputError(f"{name}: must be > 0 s (got {value})")
+    return value
+
+
 def agent_name(index: int) -> str:
     return f"agent_{index}"
 

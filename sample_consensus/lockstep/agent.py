@@ -28,7 +28,7 @@ from ..state_layout import StateLayout
 from ..topology import laplacian, validate_team_topology
 from . import (AGENT_START_TIMEOUT, ALIVE, HEARTBEAT_PERIOD, READY, RUN_STATUS_TOPIC,
                SAMPLE_TOPIC, SUPERVISOR_TIMEOUT, TOPOLOGY_WAIT, AwakeClock, Drop, HoldInput,
-               Level, Phase, PublishState, Report, agent_name)
+               Level, Phase, PublishState, Report, agent_name, positive_seconds)
 
 #: The topics only the supervisor publishes: a second publisher is an intruder.
 SUPERVISOR_TOPICS = (SAMPLE_TOPIC, RUN_STATUS_TOPIC)
@@ -121,8 +121,8 @@ class AgentMachine:
         #: k of each sampling instant t_k (ns), from the schedule of the config's seed
         self.sample_of = sample_of
         self.agent_id = agent_id
-        self.start_timeout = start_timeout
-        self.supervisor_timeout = supervisor_timeout
+        self.start_timeout = positive_seconds("start_timeout", start_timeout)
+        self.supervisor_timeout = positive_seconds("supervisor_timeout", supervisor_timeout)
         self.law, _ = agent_law(config, on_robots=external)
         self.layout = StateLayout.of(config)
         self.state = initial_model_state(config, self.layout.states)[agent_id]   # (dimensions, n)

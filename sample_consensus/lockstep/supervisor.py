@@ -37,7 +37,7 @@ from . import (AGENT_TIMEOUT, ALIVE, LONG_STALL, LOSS_POLICIES, NOT_READY, READY
                RUN_STATUS_TOPIC, SAMPLE_TOPIC, STARTING, STATES_TOPIC,
                SUPERVISOR_START_TIMEOUT, TOPOLOGY_TOPIC, AwakeClock, Drop, Ended, Level, Log,
                Phase, Progress, PublishRunStatus, PublishSample, PublishTopology, RunStatus,
-               UNNAMED_NODE, agent_index, agent_name)
+               UNNAMED_NODE, agent_index, agent_name, positive_seconds)
 
 #: Graph checks a publisher may stay nameless before it counts as foreign.
 UNNAMED_CHECKS = 4
@@ -76,11 +76,9 @@ class SupervisorMachine:
         self.name = name
         self.run_id = run_id
         self.paced, self.time_scale = paced, time_scale
-        self.start_timeout, self.agent_timeout, self.on_agent_loss = (
-            start_timeout,
-            agent_timeout,
-            on_agent_loss,
-        )
+        self.start_timeout = positive_seconds("start_timeout", start_timeout)
+        self.agent_timeout = positive_seconds("agent_timeout", agent_timeout)
+        self.on_agent_loss = on_agent_loss
         self.observers = list(observers)
         # a delay bound is the robots' (internal agents refuse one): V is then of z = [x; u_(k-1)]
         self.law, self.transform = agent_law(config, on_robots=config.delayed)
