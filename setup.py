@@ -20,20 +20,22 @@ setup(
         # console scripts there for colcon, but a wheel (pip install) only into bin/
         ("lib/" + package_name, glob("scripts/*")),
     ],
+    # what one agent, the supervisor and `run` need; the rest are extras, each named by the
+    # error of the command that needs it (errors.optional). The README's commands install all.
     install_requires=[
         "setuptools",
         "numpy",
         "scipy",
-        "matplotlib",
         "PyYAML",
         "tqdm",
-        "mcap",
-        "mcap-ros2-support",
-        "rosbags",
-        "cvxpy",
-        "clarabel",
         "threadpoolctl",
     ],
+    extras_require={
+        "synthesis": ["cvxpy", "clarabel"],
+        "plots": ["matplotlib"],
+        "bags": ["mcap", "mcap-ros2-support", "rosbags"],
+        "all": ["cvxpy", "clarabel", "matplotlib", "mcap", "mcap-ros2-support", "rosbags"],
+    },
     zip_safe=True,
     maintainer="sample_consensus maintainers",
     maintainer_email="maintainers@users.noreply.sampleconsensus.example",

@@ -16,7 +16,7 @@ import numpy as np
 
 from .config import ExperimentConfig, from_published
 from .dynamics import NANOSECONDS_PER_SECOND
-from .errors import InputError
+from .errors import InputError, optional
 from .lockstep import Phase, RunStatus
 from .schedule import draw_schedule
 from .simulate import (decreased_every_sample, lyapunov_floor, rounding_scale,
@@ -43,8 +43,8 @@ def iter_messages(folder: str | Path):
     that fails before its end (a chunk's CRC, a schema, a record that does not parse) is
     refused. The reader and its decoders raise many kinds of error, each taken here.
     """
-    from mcap.reader import NonSeekingReader
-    from mcap_ros2.decoder import DecoderFactory
+    NonSeekingReader = optional("mcap.reader", "bags").NonSeekingReader
+    DecoderFactory = optional("mcap_ros2.decoder", "bags").DecoderFactory
 
     path = bag_file(folder)
     with open(path, "rb") as stream:

@@ -15,19 +15,17 @@ import os
 from pathlib import Path
 
 import yaml
-from mcap.writer import CompressionType, Writer
 
 from . import __version__
-from .errors import InputError
+from .errors import InputError, optional
 
 #: At most this much message data is buffered before a chunk is written.
 CHUNK_BYTES = 256 * 1024
 
 
 def _typestore():
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
+    typesys = optional("rosbags.typesys", "bags")
+    return typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
 
 
 def qos_dict(qos) -> dict:
@@ -52,14 +50,16 @@ class BagWriter:
         self.folder = Path(folder)
         if self.folder.exists() and any(self.folder.iterdir()):
             raise InputError(f"bag: {self.folder} exists and is not empty; choose a new folder")
+        mcap_writer = optional("mcap.writer", "bags")   # before anything is made on disk
+        typestore = _typestore()
         self.folder.mkdir(parents=True, exist_ok=True)
         self.file = self.folder / f"{self.folder.name}_0.mcap"
         self._stream = open(self.file, "wb")
-        self._writer = Writer(
-            self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.NONE
+        self._writer = mcap_writer.Writer(
+            self._stream, chunk_size=CHUNK_BYTES, compression=mcap_writer.CompressionType.NONE
         )
         self._writer.start(profile="ros2", library=f"sample_consensus {__version__}")
-        self._typestore = _typestore()
+        self._typestore = typestore
         self.topics: dict[str, dict] = {}
         self.custom_data: dict[str, str] = {}
         self.first_ns: int | None = None

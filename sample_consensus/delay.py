@@ -28,7 +28,7 @@ import numpy as np
 from .certificate import Certificate, certify, spectral_norms
 from .design import Region
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
-from .errors import InputError
+from .errors import InputError, optional
 from .synthesis import RateProgram, largest_rate
 
 
@@ -216,7 +216,7 @@ def _lyapunov_program(gain, delay_region, a, b, solver, reuse: bool = False
 
     ``reuse``: the process's program of this shape, compiled the first time, its M set.
     """
-    import cvxpy as cp
+    cp = optional("cvxpy", "synthesis")
 
     n, m = np.asarray(b).shape
     region = delay_region.region
@@ -253,7 +253,7 @@ def _synthesis_program(delay_region, a, b, solver) -> RateProgram:
 
     The restriction is what makes the synthesis convex (K acts on x only, not on u_(k-1)).
     """
-    import cvxpy as cp
+    cp = optional("cvxpy", "synthesis")
 
     n, m = b.shape
     q1 = cp.Variable((n, n), symmetric=True)

@@ -10,6 +10,24 @@ class InputError(ValueError):
     """
 
 
+def optional(module: str, extra: str):
+    """
+    Import ``module`` of an optional part of the package, or say which extra installs it.
+
+    A robot computer may install only what an agent needs; the synthesis (cvxpy), the figures
+    (matplotlib) and the bags (mcap, rosbags) are extras of that name (setup.py).
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as error:
+        raise InputError(
+            f"{extra}: needs {error.name or module}, which is not installed "
+            f"(pip install 'sample_consensus[{extra}]')"
+        ) from None
+
+
 def brief(value) -> str:
     """Return a bounded repr of ``value`` for an error message, whatever its size."""
     import reprlib

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .errors import optional
+
+optional("matplotlib", "plots").use("Agg")
+plt = optional("matplotlib.pyplot", "plots")
 
 
 def disagreement_figure(disagreement: np.ndarray, gain, path: str | Path, title: str = "") -> None:

@@ -20,7 +20,7 @@ import numpy as np
 from .certificate import Certificate, certify, h_grid
 from .design import Region
 from .dynamics import DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, zoh
-from .errors import InputError
+from .errors import InputError, optional
 
 
 def largest_rate(feasible, iterations: int):
@@ -113,7 +113,7 @@ class RateProgram:
 
 def _synthesis_program(hs, region: Region, a, b, solver: str, small_h: bool) -> RateProgram:
     """sigma_max(T^-1 S T) <= exp(-alpha h) at both ends of lambda, in (Q, Y); and as h -> 0."""
-    import cvxpy as cp
+    cp = optional("cvxpy", "synthesis")
 
     n, m = b.shape
     q = cp.Variable((n, n), symmetric=True)

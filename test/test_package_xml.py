@@ -34,6 +34,9 @@ def imported(paths) -> set[str]:
                 names |= {alias.name.split(".")[0] for alias in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 names.add(node.module.split(".")[0])
+            elif (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "optional"
+                  and isinstance(node.args[0], ast.Constant)):    # an extra's import
+                names.add(node.args[0].value.split(".")[0])
     return names - set(sys.stdlib_module_names) - LOCAL
 
 
