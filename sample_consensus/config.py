@@ -147,7 +147,7 @@ MAX_TRAJECTORY_VALUES = 50_000_000
 #: builtin_interfaces/Time, whose int32 seconds end in 2038.
 MAX_RUN_SECONDS = 1e8
 #: m and m/s, the widest initial spreads: a velocity at it for MAX_RUN_SECONDS moves 1e58 m, far
-#: below the 1e100 a state message may carry (state_layout.MAX_STATE_MAGNITUDE).
+#: below the 1e100 a state message may carry (dynamics.MAX_STATE_MAGNITUDE).
 MAX_INITIAL_SPREAD = 1e50
 KEYS = REQUIRED + OPTIONAL
 

@@ -10,6 +10,7 @@ models (A, B) per axis step with ``zoh``, ``step_linear`` and ``linear_consensus
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,18 @@ DOUBLE_INTEGRATOR_A = np.array([[0.0, 1.0], [0.0, 0.0]])
 DOUBLE_INTEGRATOR_B = np.array([[0.0], [1.0]])
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
+
+#: The largest magnitude of a state value a reader takes. Any real state is far below it, and
+#: from it every sum and product of the law and of V stays finite: a finite value near the float
+#: limit (1.7e308) made k_p p + k_v v inf, and the 0 * inf of a non-neighbour's column NaN.
+MAX_STATE_MAGNITUDE = 1e100
+
+
+def plausible_values(values) -> bool:
+    """Whether every value is finite and within MAX_STATE_MAGNITUDE: what a reader takes."""
+    if not all(map(math.isfinite, values)):
+        return False
+    return max(map(abs, values), default=0.0) <= MAX_STATE_MAGNITUDE
 
 
 def zoh(a: np.ndarray, b: np.ndarray, h) -> tuple[np.ndarray, np.ndarray]:

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import step_double_integrator
+from .dynamics import MAX_STATE_MAGNITUDE, plausible_values, step_double_integrator
 from .errors import InputError
-from .state_layout import MAX_STATE_MAGNITUDE, plausible_values
 
 #: An orientation whose quaternion norm is further than this from 1 is refused, not normalised.
 QUATERNION_TOLERANCE = 1e-3

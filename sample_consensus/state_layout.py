@@ -19,26 +19,15 @@ The agents, the supervisor, the inspector and the bag analysis all read states t
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .dynamics import MAX_STATE_MAGNITUDE, plausible_values
 from .errors import InputError
 from .lockstep import agent_index
 
 AXES = ("x", "y", "z")
-#: The largest magnitude of a state value a reader takes. Any real state is far below it, and
-#: from it every sum and product of the law and of V stays finite: a finite value near the float
-#: limit (1.7e308) made k_p p + k_v v inf, and the 0 * inf of a non-neighbour's column NaN.
-MAX_STATE_MAGNITUDE = 1e100
-
-
-def plausible_values(values) -> bool:
-    """Whether every value is finite and within MAX_STATE_MAGNITUDE: what a reader takes."""
-    if not all(map(math.isfinite, values)):
-        return False
-    return max(map(abs, values), default=0.0) <= MAX_STATE_MAGNITUDE
 
 
 @dataclass(frozen=True)
