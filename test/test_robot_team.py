@@ -584,8 +584,11 @@ def test_under_sim_time_the_team_is_paced_by_clock_and_timed_in_it():
     The supervisor waits h_k of ROS time between samples, so its report (in ROS seconds) lasts
     at least the sum of h_k; the wall time is far below it. The robots' intervals, on the agents'
     clocks, are the h_k in ROS time too (the plants integrate on it): their median ratio to h_k
-    is near 1, where wall-clock stamps would make it 1/5. (Each one is not: a 0.2 s stall of the
-    loaded executor is a whole second of ROS time, and CI saw an interval of 2.05 s for h < 1 s.)
+    is near 1, where wall-clock stamps would make it 1/5, and an agent's clock never runs back.
+    (Each one is not near 1: a 0.2 s stall of the loaded executor is a whole second of ROS time,
+    and CI saw an interval of 2.05 s for h < 1 s; and each node reads /clock by its own
+    subscription, so an agent whose clock lagged on the loaded executor stamped two samples
+    alike: an interval of 0, where the shortest h_k is 55 ms, two /clock ticks of 25 ms.)
     """
     config = team_config(steps=20, hmax=1.0)
     # STATE_TIMEOUT is in ROS time too: 2 s of it is 0.4 s of a loaded executor's wall time
@@ -623,5 +626,5 @@ def test_under_sim_time_the_team_is_paced_by_clock_and_timed_in_it():
     h_ns = draw_schedule(config).h_ns
     ratios = [(sampled[i, k + 1] - sampled[i, k]) / h_ns[k]
               for i in range(config.agents) for k in range(config.steps)]
-    assert min(ratios) > 0 and 0.5 < np.median(ratios) < 2.0, np.median(ratios)
-    assert report["timing"]["interval_s"]["min"] > 0
+    assert min(ratios) >= 0 and 0.5 < np.median(ratios) < 2.0, np.median(ratios)
+    assert report["timing"]["interval_s"]["min"] >= 0
