@@ -49,6 +49,23 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"
 
 
+def pytest_collection_modifyitems(config, items):
+    """
+    Scale a property's hang guard (pytest-timeout) with its examples under the deep profile.
+
+    The guard is sized for the ci budget; ten times the examples on a slow day took the
+    message-order property past 300 s in a soak.
+    """
+    factor = settings.default.max_examples // CI_EXAMPLES
+    if factor <= 1:
+        return
+    for item in items:
+        if getattr(getattr(item, "obj", None), "is_hypothesis_test", False):
+            marker = item.get_closest_marker("timeout")
+            guard = float(marker.args[0] if marker and marker.args else config.getini("timeout"))
+            item.add_marker(pytest.mark.timeout(guard * factor), append=False)
+
+
 def pytest_unconfigure(config):
     """Let the session's domain id go: its lock file closed, not left to the interpreter's end."""
     _SESSION_DOMAIN_LOCK.close()

@@ -712,9 +712,6 @@ def test_an_agent_that_dies_in_a_flood_is_lost_once_it_ends(seed):
     assert_inputs_match_reference(config, record, alive=[i for i in range(5) if i != victim])
 
 
-# A hang guard, not a speed target: under the deep profile the 800 crashes take 5 min or more
-# on 2 cores, past the suite's 300 s guard.
-@pytest.mark.timeout(1200)
 @settings(max_examples=examples(80))
 @given(data=st.data(), agents=st.integers(3, 8), seed=st.integers(0, 50))
 def test_a_crashed_agent_is_lost_within_the_timeout_and_the_rest_go_on(data, agents, seed):
