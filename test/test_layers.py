@@ -5,6 +5,7 @@ import ast
 import pytest
 
 from conftest import REPO
+from test_package_xml import imported
 
 PACKAGE = REPO / "sample_consensus"
 #: bottom first; a module not listed fails the test, so a new one must be placed
@@ -29,11 +30,15 @@ def module_name(path):
 
 
 def imports_of(path):
-    """(package modules, other top-level names) that a module imports, in functions too."""
+    """
+    (package modules, other top-level names) that a module imports, in functions too.
+
+    The other names are test_package_xml's reading: its extras' ``optional(...)`` imports too.
+    """
     name = module_name(path)
     package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
     package = [p for p in package if p]
-    ours, others = set(), set()
+    ours = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and node.level > 0:
             base = package[:len(package) - (node.level - 1)]
@@ -42,11 +47,7 @@ def imports_of(path):
             # `from . import x` or `from .lockstep import agent`: x may be a module of its own
             ours |= {".".join([*target, a.name]) for a in node.names
                      if (PACKAGE.joinpath(*target, f"{a.name}.py")).exists()}
-        elif isinstance(node, ast.ImportFrom):
-            others.add(node.module.split(".")[0])
-        elif isinstance(node, ast.Import):
-            others |= {alias.name.split(".")[0] for alias in node.names}
-    return ours - {""}, others     # "": the package's __init__, its version alone
+    return ours - {""}, imported([path])     # "": the package's __init__, its version alone
 
 
 MODULES = sorted(p for p in PACKAGE.rglob("*.py") if module_name(p) != "")

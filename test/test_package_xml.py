@@ -23,7 +23,7 @@ ROSDEP_KEYS = {
 #: and pytest-timeout (setup.cfg's timeout).
 TEST_TOOLS = {"iproute2", "python3-colcon-common-extensions", "python3-pytest-timeout"}
 LOCAL = {"sample_consensus", "conftest", "lockstep_harness", "processes", "test_flake8",
-         "foreign_agent"}
+         "test_package_xml", "foreign_agent"}
 
 
 def imported(paths) -> set[str]:
